@@ -479,6 +479,16 @@ def _list(a):
 _COL = {"L": "#2874a6", "R": "#c0392b", "IMU": "#7d3c98", "fusion": "#111111"}
 
 
+def _finish(plt, fig, path, title, rect=None):
+    """Common tail of the figures: optional title, tight layout, save, close. -> path."""
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout(**({} if rect is None else {"rect": rect}))
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def _plt():
     import matplotlib
 
@@ -550,12 +560,7 @@ def plot_weights(arrays, path, title=""):
         ax.tick_params(labelsize=7)
     axes[0].legend(fontsize=6.5, ncol=3, loc="center right", framealpha=0.85)
     axes[-1].set_xlabel("time (s); grey: any ground-truth contact", fontsize=7)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, path, title)
 
 
 def plot_branch_errors(arrays, path, title=""):
@@ -584,12 +589,7 @@ def plot_branch_errors(arrays, path, title=""):
     ax.set_xlabel("time (s); grey: any ground-truth contact; legend: mean over frames (cm)", fontsize=7)
     ax.tick_params(labelsize=7)
     ax.legend(fontsize=6.5, ncol=5, loc="lower right", framealpha=0.85)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, path, title)
 
 
 def plot_sensitivity(arrays, path, title=""):
@@ -632,12 +632,7 @@ def plot_sensitivity(arrays, path, title=""):
     ax.legend(fontsize=6.5)
     fig.text(0.01, 0.01, "maps: white = exactly 0 (t' > t: causal); grey = across windows, not computed; "
              "window = %d frames" % arrays[f"sensitivity_gate"].shape[1], fontsize=6.5)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, path, title, rect=(0, 0.04, 1, 1))
 
 
 def plot_sweep(arrays, path, title=""):
@@ -670,12 +665,7 @@ def plot_sweep(arrays, path, title=""):
             i, j = np.unravel_index(int(np.nanargmin(v)), v.shape)
             ax.plot(j + 0.32, i + 0.3, "*", color="#ffdd00", ms=8, mec="k", mew=0.5)
     fig.text(0.01, 0.01, "red square: the model's (beta, tau); star: lowest Obj Err on the grid", fontsize=6.5)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, path, title, rect=(0, 0.03, 1, 1))
 
 
 FIGURES = {"weights.png": plot_weights, "branch_errors.png": plot_branch_errors,

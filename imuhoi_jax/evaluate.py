@@ -72,42 +72,33 @@ RESULT_KEYS = M.MEAN_KEYS + SCORE_KEYS  # every metric name of a head's entry
 
 
 # ----------------------------------------------------------------------------- argument checks
-def normalize_protocols(protocols) -> tuple:
-    """("with-root" | "with_root" | "both", ...) -> a tuple of PROTOCOLS names, in PROTOCOLS order."""
-    if isinstance(protocols, str):
-        protocols = (protocols,)
+def _normalize(values, allowed, everything: str, order, what: str) -> tuple:
+    """Names with '-' or '_', or ``everything`` for all of ``allowed`` -> a tuple in ``order``."""
+    if isinstance(values, str):
+        values = (values,)
     out = set()
-    for p in protocols:
-        q = str(p).replace("-", "_")
-        if q == "both":
-            out.update(PROTOCOLS)
-        elif q in PROTOCOLS:
+    for v in values:
+        q = str(v).replace("-", "_")
+        if q == everything:
+            out.update(allowed)
+        elif q in allowed:
             out.add(q)
         else:
-            raise ValueError(f"protocol: expected one of {PROTOCOLS} or 'both', found {p!r}")
+            raise ValueError(f"{what}: expected one of {tuple(allowed)} or '{everything}', found {v!r}")
     if not out:
-        raise ValueError("protocols: expected at least one protocol, found none")
-    return tuple(p for p in PROTOCOLS if p in out)
+        raise ValueError(f"{what}s: expected at least one {what}, found none")
+    return tuple(x for x in order if x in out)
+
+
+def normalize_protocols(protocols) -> tuple:
+    """("with-root" | "with_root" | "both", ...) -> a tuple of PROTOCOLS names, in PROTOCOLS order."""
+    return _normalize(protocols, PROTOCOLS, "both", PROTOCOLS, "protocol")
 
 
 def normalize_heads(heads, allowed=HEADS) -> tuple:
     """("fusion" | "fk_only" | "fk-only" | "imu_only" | "all", ...) -> a tuple of HEADS, in HEADS order.
     allowed: the heads the model has (``model_heads(cfg)``; default the main model's)."""
-    allowed = tuple(allowed)
-    if isinstance(heads, str):
-        heads = (heads,)
-    out = set()
-    for h in heads:
-        q = str(h).replace("-", "_")
-        if q == "all":
-            out.update(allowed)
-        elif q in allowed:
-            out.add(q)
-        else:
-            raise ValueError(f"head: expected one of {allowed} or 'all', found {h!r}")
-    if not out:
-        raise ValueError("heads: expected at least one head, found none")
-    return tuple(h for h in ALL_HEADS if h in out)
+    return _normalize(heads, tuple(allowed), "all", ALL_HEADS, "head")
 
 
 def model_heads(cfg) -> tuple:

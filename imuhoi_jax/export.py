@@ -384,12 +384,9 @@ def write_mp4(seq, path, pred=None, fps: float = 10.0, stride: int = 3, size=(3.
     ``render.render_gif`` / ``imuhoi render --out FILE.gif``).
     """
     import matplotlib
+    from matplotlib.animation import FFMpegWriter
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.animation import FFMpegWriter, FuncAnimation
-
-    from .render import _grid_box, _Scene
+    from .render import animate
 
     if not ffmpeg_available():
         raise FFmpegNotFoundError(
@@ -403,33 +400,6 @@ def write_mp4(seq, path, pred=None, fps: float = 10.0, stride: int = 3, size=(3.
     if fps <= 0:
         raise ValueError(f"write_mp4: fps must be > 0, found {fps}")
     gt, pv = _views(seq, pred)
-    views = [gt] + ([pv] if pv is not None else [])
-    frames = list(range(0, gt["T"], int(stride)))
-    w_px = int(size[0] * dpi * len(views)) // 2 * 2
-    h_px = int(size[1] * dpi) // 2 * 2
-    fig = plt.figure(figsize=(w_px / dpi, h_px / dpi), dpi=dpi)
-    axes = [fig.add_subplot(1, len(views), k + 1, projection="3d") for k in range(len(views))]
-    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92, wspace=0)
-    names, colors = ["ground truth", "prediction"], ["#1f4e9c", "#6c3483"]
-    box = _grid_box(views)
-    scenes = [_Scene(ax, v, col, box) for ax, v, col in zip(axes, views, colors)]
-
-    def update(i):
-        t = frames[i]
-        mid = gt["joints"][t, 0].copy()
-        if gt["obj_pos"] is not None:
-            mid = 0.5 * (mid + gt["obj_pos"][t])
-        for sc, nm in zip(scenes, names):
-            label = nm if len(views) > 1 else (gt["object"] or "")
-            sc.update(t, mid, 1.3, f"{label}  frame {t}")
-        return []
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    anim = FuncAnimation(fig, update, frames=len(frames), blit=False)
-    try:
-        anim.save(str(path), writer=FFMpegWriter(fps=fps, codec="libx264", bitrate=bitrate,
-                                                 extra_args=["-pix_fmt", "yuv420p"]), dpi=dpi)  # fmt: skip
-    finally:
-        plt.close(fig)
-    return path
+    writer = FFMpegWriter(fps=fps, codec="libx264", bitrate=bitrate, extra_args=["-pix_fmt", "yuv420p"])
+    return animate([gt] + ([pv] if pv is not None else []), path, writer, stride, size, dpi, even_pixels=True,
+                   save_kwargs={"dpi": dpi})  # fmt: skip

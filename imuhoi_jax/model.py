@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from . import stage1, stage2, stage3
+from . import nn, stage1, stage2, stage3
 from .inputs import (  # noqa: F401  (re-exported)
     Frame,
     InitState,
@@ -316,7 +316,7 @@ def run_stage2(params, cfg: ModelConfig, x: Inputs, init: InitState):
     p2 = params["stage2"]
     st = stage2.initial_states(p2, init)
     pose_out, _ = stage2.pose_apply(p2, cfg, x, init.offsets, st, step=False)
-    prev = stage1.shift_prev(pose_out["joints_rel"])
+    prev = nn.shift_prev(pose_out["joints_rel"])
     tr, _ = stage2.translation_apply(p2, cfg, x, pose_out, prev, st, step=False)
     root = stage2.integrate_root(cfg, init.root, tr["root_vel"], pose_out["joints_rel"])
     return {**pose_out, **tr}, root

@@ -172,3 +172,38 @@ def rnn_step(p, x, state):
     z = jax.nn.relu(linear(p["linear1"], x))
     z, state = lstm_step(p["lstm"], z, state)
     return linear(p["linear2"], z), state
+
+
+# ------------------------------------------------------- rnn blocks over a sequence or one frame (all stages)
+def rnn_apply(p, x, state, step: bool, unroll: int = 1):
+    """One rnn block over a sequence (``step=False``: x (T, ..., in), ``rnn_scan``) or one
+    frame (``step=True``: x (..., in), ``rnn_step``). -> (y, state)."""
+    if step:
+        return rnn_step(p, x, state)
+    return rnn_scan(p, x, state, unroll=unroll)
+
+
+def _same_lstm(ps):
+    shapes = [jax.tree.map(jnp.shape, p["lstm"]) for p in ps]
+    return all(s == shapes[0] for s in shapes[1:])
+
+
+def rnn_group(ps, xs, states, step: bool, unroll: int = 1, fuse: bool = True):
+    """Several independent rnn blocks. With ``fuse`` and equal LSTM sizes the LSTMs run as one
+    vmapped (batched-matmul) recurrence; the input / output linears stay per block (their sizes
+    differ). Same numbers as separate ``rnn_apply`` calls. -> list of (y, state)."""
+    if not fuse or len(ps) < 2 or not _same_lstm(ps):
+        return [rnn_apply(p, x, s, step, unroll) for p, x, s in zip(ps, xs, states)]
+    z = jnp.stack([jax.nn.relu(linear(p["linear1"], x)) for p, x in zip(ps, xs)])
+    lstm = jax.tree.map(lambda *a: jnp.stack(a), *[p["lstm"] for p in ps])
+    st = jax.tree.map(lambda *a: jnp.stack(a), *states)
+    if step:
+        z, st = jax.vmap(lstm_step)(lstm, z, st)
+    else:
+        z, st = jax.vmap(lambda p, x, s: lstm_scan(p, x, s, unroll=unroll))(lstm, z, st)
+    return [(linear(p["linear2"], z[i]), jax.tree.map(lambda a: a[i], st)) for i, p in enumerate(ps)]
+
+
+def shift_prev(x):
+    """x[t-1] along the leading (time) axis, x[0] at t = 0. (T, ...) -> (T, ...)."""
+    return jnp.concatenate([x[:1], x[:-1]], 0)

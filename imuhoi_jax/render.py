@@ -14,6 +14,8 @@ section 2 field names. matplotlib is imported inside the functions, with the Agg
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from . import body
@@ -254,22 +256,26 @@ def _pred_view(pred, gt):
     return pv
 
 
-def render_gif(seq, path, pred=None, fps: float = 10.0, stride: int = 3, size=(3.2, 3.4), dpi: int = 72):
-    """Write an animated GIF of ``seq`` (every ``stride``-th frame, played at ``fps``: ceil(T / stride)
-    frames); with ``pred``, ground truth (left) and prediction (right) side by side. Frame size:
-    (panels * size[0] * dpi, size[1] * dpi) pixels. -> path."""
+def animate(views, path, writer, stride: int = 3, size=(3.2, 3.4), dpi: int = 72, even_pixels: bool = False,
+            save_kwargs=None):
+    """Animate render views (``[gt]`` or ``[gt, pred]``, from ``_as_view`` / ``_pred_view``) side by
+    side, every ``stride``-th frame, and save with a matplotlib movie ``writer`` (PillowWriter for
+    GIF, FFMpegWriter for MP4). Frame size (panels * size[0] * dpi, size[1] * dpi) pixels, rounded
+    down to even numbers with ``even_pixels`` (H.264 needs them). -> path."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.animation import FuncAnimation
 
-    gt = _as_view(seq)
-    views = [gt] + ([_pred_view(pred, gt)] if pred is not None else [])
-    if stride < 1:
-        raise ValueError(f"render_gif: stride must be >= 1, found {stride}")
-    frames = list(range(0, gt["T"], stride))
-    fig = plt.figure(figsize=(size[0] * len(views), size[1]), dpi=dpi)
+    if int(stride) < 1:
+        raise ValueError(f"render: stride must be >= 1, found {stride}")
+    gt = views[0]
+    frames = list(range(0, gt["T"], int(stride)))
+    w, h = size[0] * len(views), size[1]
+    if even_pixels:
+        w, h = (int(w * dpi) // 2 * 2) / dpi, (int(h * dpi) // 2 * 2) / dpi
+    fig = plt.figure(figsize=(w, h), dpi=dpi)
     axes = [fig.add_subplot(1, len(views), k + 1, projection="3d") for k in range(len(views))]
     fig.subplots_adjust(left=0, right=1, bottom=0, top=0.92, wspace=0)
     names = ["ground truth", "prediction"]
@@ -287,7 +293,22 @@ def render_gif(seq, path, pred=None, fps: float = 10.0, stride: int = 3, size=(3
             sc.update(t, mid, 1.3, f"{label}  frame {t}")
         return []
 
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     anim = FuncAnimation(fig, update, frames=len(frames), blit=False)
-    anim.save(str(path), writer=PillowWriter(fps=fps))
-    plt.close(fig)
+    try:
+        anim.save(str(path), writer=writer, **(save_kwargs or {}))
+    finally:
+        plt.close(fig)
     return path
+
+
+def render_gif(seq, path, pred=None, fps: float = 10.0, stride: int = 3, size=(3.2, 3.4), dpi: int = 72):
+    """Write an animated GIF of ``seq`` (every ``stride``-th frame, played at ``fps``: ceil(T / stride)
+    frames); with ``pred``, ground truth (left) and prediction (right) side by side. Frame size:
+    (panels * size[0] * dpi, size[1] * dpi) pixels. -> path."""
+    from matplotlib.animation import PillowWriter
+
+    gt = _as_view(seq)
+    views = [gt] + ([_pred_view(pred, gt)] if pred is not None else [])
+    return animate(views, path, PillowWriter(fps=fps), stride, size, dpi)

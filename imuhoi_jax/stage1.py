@@ -23,8 +23,6 @@ Temperature (``cfg.use_temperature``): p = σ(raw / T + log g) with T = params["
 ["temperature"] (1 at init; fitted on the validation split after training, losses.fit_temperature).
 
 Contact prior (paper Eq. 3): π = [p_L, p_R, 1 - max(p_L, p_R)].
-
-Also here: ``rnn_apply`` / ``rnn_group``, the sequence-or-frame wrappers every stage uses.
 """
 
 from __future__ import annotations
@@ -33,44 +31,10 @@ import jax
 import jax.numpy as jnp
 
 from . import body, geometry, nn
+from .nn import rnn_apply, rnn_group
 
 HAND_JOINTS = body.HAND_JOINTS  # (20, 21): left, right wrist
 FOREARM_FEATS = slice(4 * 9, 6 * 9)  # IMUs 4, 5 (left, right forearm) in the 54-vector
-
-
-# ------------------------------------------------------------------- recurrent helpers (all stages)
-def rnn_apply(p, x, state, step: bool, unroll: int = 1):
-    """One rnn block over a sequence (``step=False``: x (T, ..., in), ``nn.rnn_scan``) or one
-    frame (``step=True``: x (..., in), ``nn.rnn_step``). -> (y, state)."""
-    if step:
-        return nn.rnn_step(p, x, state)
-    return nn.rnn_scan(p, x, state, unroll=unroll)
-
-
-def _same_lstm(ps):
-    shapes = [jax.tree.map(jnp.shape, p["lstm"]) for p in ps]
-    return all(s == shapes[0] for s in shapes[1:])
-
-
-def rnn_group(ps, xs, states, step: bool, unroll: int = 1, fuse: bool = True):
-    """Several independent rnn blocks. With ``fuse`` and equal LSTM sizes the LSTMs run as one
-    vmapped (batched-matmul) recurrence; the input / output linears stay per block (their sizes
-    differ). Same numbers as separate ``rnn_apply`` calls. -> list of (y, state)."""
-    if not fuse or len(ps) < 2 or not _same_lstm(ps):
-        return [rnn_apply(p, x, s, step, unroll) for p, x, s in zip(ps, xs, states)]
-    z = jnp.stack([jax.nn.relu(nn.linear(p["linear1"], x)) for p, x in zip(ps, xs)])
-    lstm = jax.tree.map(lambda *a: jnp.stack(a), *[p["lstm"] for p in ps])
-    st = jax.tree.map(lambda *a: jnp.stack(a), *states)
-    if step:
-        z, st = jax.vmap(nn.lstm_step)(lstm, z, st)
-    else:
-        z, st = jax.vmap(lambda p, x, s: nn.lstm_scan(p, x, s, unroll=unroll))(lstm, z, st)
-    return [(nn.linear(p["linear2"], z[i]), jax.tree.map(lambda a: a[i], st)) for i, p in enumerate(ps)]
-
-
-def shift_prev(x):
-    """x[t-1] along the leading (time) axis, x[0] at t = 0. (T, ...) -> (T, ...)."""
-    return jnp.concatenate([x[:1], x[:-1]], 0)
 
 
 # ------------------------------------------------------------------------------ parameters

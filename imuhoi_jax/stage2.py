@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import body, geometry, nn
-from .stage1 import rnn_apply, rnn_group, shift_prev
+from .nn import rnn_apply, rnn_group, shift_prev
 
 # (name, IMU indices, velocity joints, pose joints) -- DESIGN section 5
 PARTS = (

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from . import body, geometry, nn
-from .stage1 import rnn_apply, rnn_group
+from .nn import rnn_apply, rnn_group
 
 HEADS = ("fusion", "fk_only", "imu_only")
 BRANCHES = ("fk_left", "fk_right")

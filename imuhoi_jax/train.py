@@ -474,12 +474,18 @@ def _stage_fns(mcfg, tcfg_json: str, stage: str):
     return tx, jax.jit(step), val
 
 
-def _fit_contact_temperature(params, mcfg, tcfg, val_batches):
+@functools.lru_cache(maxsize=8)
+def _stage1_program(mcfg):
+    """Jitted batched Stage I on sampler windows, compiled once per model config (not per stage
+    or per ``train`` call)."""
     from . import model as M
 
-    mcfg = getattr(mcfg, "model", mcfg)  # a baseline's Stage I config
+    return jax.jit(lambda p, b: jax.vmap(lambda x, i: M.run_stage1(p, mcfg, x, i))(*window_model_inputs(mcfg, b)))
 
-    f = jax.jit(lambda p, b: jax.vmap(lambda x, i: M.run_stage1(p, mcfg, x, i))(*window_model_inputs(mcfg, b)))
+
+def _fit_contact_temperature(params, mcfg, tcfg, val_batches):
+    mcfg = getattr(mcfg, "model", mcfg)  # a baseline's Stage I config
+    f = _stage1_program(mcfg)
     p1 = dict(params, stage1=dict(params["stage1"], temperature=jnp.ones_like(params["stage1"]["temperature"])))
     zs, ys = [], []
     for b in val_batches:

@@ -121,7 +121,7 @@ def test_rnn_group_fused_equals_separate():
     sts = [tuple(rng.normal(size=(2, 2, 8)).astype(np.float32)) for _ in ps]
     for step in (False, True):
         xx = [x[0] for x in xs] if step else xs
-        sep, fused = jax.jit(lambda ps, xx, sts: [stage1.rnn_group(ps, xx, sts, step, fuse=f) for f in (False, True)])(
+        sep, fused = jax.jit(lambda ps, xx, sts: [nn.rnn_group(ps, xx, sts, step, fuse=f) for f in (False, True)])(
             ps, xx, sts)  # fmt: skip
         for (ya, sa), (yb, sb) in zip(sep, fused):
             np.testing.assert_allclose(ya, yb, atol=1e-6)

@@ -6,7 +6,9 @@ protocols and all three heads, and writes plots and animations into ``--out``:
 
 - ``metrics.json`` / ``metrics.md``: ``imuhoi eval`` output on the fresh test sequences;
 - ``curves.png``: cumulative error against time on a long sequence (paper Figs. 3 and 5);
-- ``fusion.png``: contact probabilities vs ground truth, gate weights, per-branch object error;
+- ``analysis/``: ``imuhoi analyze`` on the first sequence: gate weights vs ground-truth contact
+  (``weights.png``), per-branch object error (``branch_errors.png``), the gate-logit sensitivity
+  map (``sensitivity.png``), the beta-tau sweep (``sweep.png``) and ``analysis.json``;
 - ``demo.gif``: ground truth (left) and prediction (right), ``contact_sheet.png``;
 - ``demo.glb`` (and ``demo.mp4`` when ffmpeg is installed) when the export module is present.
 """
@@ -28,44 +30,6 @@ def add_arguments(p):
     p.add_argument("--no-progress", action="store_true")
 
 
-def plot_fusion(seq, out, path, fps):
-    """Three panels over time: contact probability vs ground truth, gate weights, object error per branch."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    t = np.arange(seq.n_frames) / fps
-    c = np.asarray(seq.contact, float)
-    fig, ax = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
-    for s, (name, col) in enumerate((("left", "tab:blue"), ("right", "tab:orange"))):
-        ax[0].fill_between(t, s * 1.1, s * 1.1 + c[:, s], color=col, alpha=0.2, step="mid", label=f"GT contact {name}")
-        ax[0].plot(t, s * 1.1 + out["contact_prob"][:, s], c=col, label=f"p_{name[0].upper()}")
-    ax[0].set_yticks([])
-    ax[0].set_title("contact probability (lines) against ground-truth contact (shaded); right hand offset by 1.1")
-    ax[0].legend(fontsize=7, ncol=4, loc="upper right")
-    for k, (name, col) in enumerate((("FK left", "tab:blue"), ("FK right", "tab:orange"), ("IMU", "tab:green"))):
-        ax[1].plot(t, out["gate_weights"][:, k], c=col, label=name)
-    ax[1].set_ylim(-0.05, 1.05)
-    ax[1].set_title("gate weights w = softmax((z + beta log pi) / tau)")
-    ax[1].legend(fontsize=7, ncol=3, loc="upper right")
-    gt = np.asarray(seq.obj_pos)
-    for key, name, col in (("obj_pos", "fusion", "k"), ("obj_pos_fk_left", "FK left", "tab:blue"),
-                           ("obj_pos_fk_right", "FK right", "tab:orange"), ("obj_pos_imu", "IMU branch", "tab:green")):  # fmt: skip
-        ax[2].plot(t, 100 * np.linalg.norm(out[key] - gt, axis=-1), c=col, label=name, lw=1.5 if key == "obj_pos" else 0.8)
-    ax[2].set_yscale("log")
-    ax[2].set_ylabel("cm")
-    ax[2].set_xlabel("time (s)")
-    ax[2].set_title("object position error per branch")
-    ax[2].legend(fontsize=7, ncol=4, loc="upper right")
-    fig.suptitle(f"{seq.name} ({seq.activity}, {seq.object})")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
-
-
 def main(args) -> int:
     import sys
     import time
@@ -73,8 +37,10 @@ def main(args) -> int:
     import jax
     import numpy as np
 
+    import json
+
+    from imuhoi_jax import analysis, inputs, model
     from imuhoi_jax import evaluate as E
-    from imuhoi_jax import inputs, model
     from imuhoi_jax.checkpoint import CheckpointError, load_weights
     from imuhoi_jax.dataset import build_dataset, load_split
     from imuhoi_jax.imu import NoiseConfig
@@ -112,10 +78,14 @@ def main(args) -> int:
     o = jax.jit(model.run, static_argnums=1)(params, cfg, inputs.prepare_inputs(seq, cfg, init), init)
     pred = o.to_numpy()
     np.savez(out / f"pred_{seq.name}.npz", **pred)
-    plot_fusion(seq, pred, out / "fusion.png", cfg.fps)
+    results, arrays = analysis.analyze(params, cfg, seq)
+    (out / "analysis").mkdir(exist_ok=True)
+    (out / "analysis" / "analysis.json").write_text(json.dumps(results, indent=2) + "\n")
+    title = f"{seq.name} ({seq.object} {seq.activity})"
+    written = [f"analysis/{p.name}" for p in analysis.write_figures(arrays, out / "analysis", title)]
     render_gif(seq, out / "demo.gif", pred=pred)
     render_contact_sheet(seq, out / "contact_sheet.png", pred=pred)
-    written = ["fusion.png", "demo.gif", "contact_sheet.png"]
+    written += ["demo.gif", "contact_sheet.png"]
     try:
         from imuhoi_jax import export
     except ImportError:
