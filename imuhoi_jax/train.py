@@ -92,7 +92,10 @@ class StageConfig:
 class TrainConfig:
     """Everything a training run needs; saved as ``config.json`` beside the checkpoints.
 
-    dataset: a schema-1 dataset folder, or None to generate ``synth`` into ``<workdir>/data``.
+    dataset: a schema-1 dataset folder, or None to generate ``synth`` into ``<workdir>/data``
+    (``synth``: n_train, n_val, n_test, n_long, seed, and optionally real_share, the share of
+    real-motion HOI sequences (``realmotion.build_mixed_dataset``), and compose, a
+    ``compose.ComposeConfig`` dict).
     model: overrides of ``model.ModelConfig`` fields. stages: {"1"|"2"|"3"|"joint": StageConfig}.
     augment: ``imu.NoiseConfig`` fields of the training noise (applied inside the jitted step).
     switches of the paper-only Stage I items: use_focal, use_integral, fit_temperature
@@ -434,8 +437,16 @@ def _load_data(tcfg: TrainConfig, workdir: Path, progress: bool):
             s = dict(tcfg.synth)
             # val / test / long get the realistic test-time sensor noise; train stays clean (the
             # training step adds its own augmentation)
-            build_dataset(ddir, s["n_train"], s["n_val"], s["n_test"], s.get("n_long", 0), s["seed"],
-                          noise=NoiseConfig.default(), progress=progress)
+            if s.get("real_share", 0.0) > 0:  # procedural + real-motion HOI (imuhoi_jax.realmotion)
+                from .compose import ComposeConfig
+                from .realmotion import build_mixed_dataset
+
+                build_mixed_dataset(ddir, s["n_train"], s["n_val"], s["n_test"], s.get("n_long", 0), s["seed"],
+                                    real_share=s["real_share"], noise=NoiseConfig.default(), progress=progress,
+                                    compose_config=ComposeConfig.from_dict(s.get("compose", {})))
+            else:
+                build_dataset(ddir, s["n_train"], s["n_val"], s["n_test"], s.get("n_long", 0), s["seed"],
+                              noise=NoiseConfig.default(), progress=progress)
     load_manifest(ddir)
     return ddir, load_split(ddir, "train"), load_split(ddir, "val")
 

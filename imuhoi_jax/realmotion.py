@@ -1,0 +1,283 @@
+"""The real-motion library shipped with the package, and physically consistent augmentations.
+
+``imuhoi_jax/assets/cmu_motion.npz`` holds 46 clips of real optical motion capture (CMU subjects
+02, 03, 05, 06; 5.6 minutes; built by ``experiments/build_motion_library.py`` with
+``imuhoi_jax.bvh.retarget``), at 30 fps on the SMPL-24 tree: int16 quaternions of the local
+rotations, float32 root, one offsets table per clip. Splits are by subject (`SUBJECT_SPLITS`):
+subject 06 is the real **test** split (never trained on, never used for model selection),
+subject 03 validation, 02 and 05 training.
+
+Augmentations act on the body motion *before* IMU synthesis, so the IMUs stay consistent with
+the motion: `mirror` (left-right; the IMU slots swap because the sensors follow the mirrored
+bones), `time_warp` (0.8-1.25x, slerp resampling), `rotate_heading`, `redraw_body` (new bone
+lengths through the same rotations, root trajectory scaled with the legs, floor re-found).
+
+CREDIT: "The data used in this project was obtained from mocap.cs.cmu.edu. The database was
+created with funding from NSF EIA-0196217."
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import body
+
+LIBRARY_PATH = Path(__file__).resolve().parent / "assets" / "cmu_motion.npz"
+FPS = 30.0
+QUAT_SCALE = 32767.0
+CREDIT = ("The data used in this project was obtained from mocap.cs.cmu.edu. The database was "
+          "created with funding from NSF EIA-0196217.")
+SUBJECT_SPLITS = {"002": "train", "005": "train", "003": "val", "006": "test"}
+_MIRROR = [body.JOINT_NAMES.index(n.replace("left", "#").replace("right", "left").replace("#", "right"))
+           for n in body.JOINT_NAMES]
+_M = np.diag([-1.0, 1.0, 1.0])
+FOOT_CLEARANCE = 0.02  # m, the lowest foot joint above the floor (bvh.retarget's clearance)
+
+
+@dataclasses.dataclass
+class Clip:
+    """One body motion at ``fps``: pose (T, 24, 3, 3) local rotations, root (T, 3), offsets (24, 3)
+    (float64); name, subject, description, split."""
+
+    name: str
+    subject: str
+    description: str
+    split: str
+    pose: np.ndarray
+    root: np.ndarray
+    offsets: np.ndarray
+    fps: float = FPS
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.pose.shape[0])
+
+    def joints(self):
+        """-> (global_rot (T, 24, 3, 3), joints (T, 24, 3))."""
+        from .convert.common import forward_kinematics_np
+
+        return forward_kinematics_np(self.offsets, self.pose, self.root)
+
+    def replace(self, **kw) -> "Clip":
+        return dataclasses.replace(self, **kw)
+
+
+@functools.lru_cache(maxsize=2)
+def _load(path: str):
+    from .convert.common import quat_to_matrix_np
+
+    try:
+        z = np.load(path)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: the real-motion library is missing (build it with "
+                                "experiments/build_motion_library.py)") from None
+    meta = json.loads(str(z["meta"]))
+    clips = []
+    for c in meta["clips"]:
+        n = c["name"]
+        q = z[f"{n}/quat"].astype(np.float64) / meta["quat_scale"]
+        clips.append(Clip(n, c["subject"], c["description"], c["split"], quat_to_matrix_np(q),
+                          z[f"{n}/root"].astype(np.float64), z[f"{n}/offsets"].astype(np.float64),
+                          float(meta["fps"])))
+    return tuple(clips), meta
+
+
+def load_library(split: str | None = None, path=None) -> list[Clip]:
+    """The shipped clips (of one split: "train", "val" or "test"; None = all), in name order."""
+    clips, _ = _load(str(path or LIBRARY_PATH))
+    if split is not None and split not in ("train", "val", "test"):
+        raise ValueError(f"load_library: split must be 'train', 'val', 'test' or None, found {split!r}")
+    return [c for c in clips if split is None or c.split == split]
+
+
+def library_meta(path=None) -> dict:
+    return _load(str(path or LIBRARY_PATH))[1]
+
+
+# ---------------------------------------------------------------------------------- augmentations
+def mirror(c: Clip) -> Clip:
+    """Left-right mirror (x -> -x): joints swap sides, rotations are conjugated by diag(-1, 1, 1)."""
+    pose = _M @ c.pose[:, _MIRROR] @ _M
+    return c.replace(pose=pose, root=c.root @ _M, offsets=c.offsets[_MIRROR] @ _M, name=c.name + "~m")
+
+
+def rotate_heading(c: Clip, yaw: float) -> Clip:
+    """The whole motion turned by ``yaw`` (rad) about +Y through the origin."""
+    co, si = math.cos(yaw), math.sin(yaw)
+    R = np.array([[co, 0.0, si], [0.0, 1.0, 0.0], [-si, 0.0, co]])
+    pose = c.pose.copy()
+    pose[:, 0] = R @ pose[:, 0]
+    return c.replace(pose=pose, root=c.root @ R.T)
+
+
+def time_warp(c: Clip, factor: float) -> Clip:
+    """Played ``factor`` times faster (0.8-1.25: slower to faster), resampled to the same fps:
+    T' ~ T / factor frames, quaternion interpolation of the rotations, linear for the root."""
+    from .convert.common import Resampler
+
+    if not 0.5 <= factor <= 2.0:
+        raise ValueError(f"time_warp: factor {factor} outside [0.5, 2]")
+    rs = Resampler(c.n_frames, c.fps * factor, c.fps)
+    return c.replace(pose=rs.rotations(c.pose), root=rs.positions(c.root))
+
+
+def floor_align(c: Clip, clearance: float = FOOT_CLEARANCE) -> Clip:
+    """Shift the root vertically so the 1st percentile of the lowest foot joint sits at ``clearance``."""
+    _, j = c.joints()
+    low = float(np.percentile(j[:, [7, 8, 10, 11], 1].min(1), 1.0))
+    return c.replace(root=c.root + np.array([0.0, clearance - low, 0.0]))
+
+
+def redraw_body(c: Clip, rng, height_scale=(0.88, 1.12), proportion_sd: float = 0.04) -> Clip:
+    """New bone lengths: the offsets scaled by one overall factor and per-segment factors (mirror
+    pairs alike), the same local rotations, the root trajectory scaled with the leg length, the
+    floor found again."""
+    s = float(rng.uniform(*height_scale))
+    seg = np.exp(rng.normal(0.0, proportion_sd, 24))
+    seg = 0.5 * (seg + seg[_MIRROR])  # symmetric body
+    off = c.offsets * s * seg[:, None]
+    leg = lambda o: np.linalg.norm(o[[4, 7]], axis=-1).sum()  # thigh + shank
+    k = leg(off) / leg(c.offsets)
+    root = c.root.copy()
+    root[:, [0, 2]] = root[:1, [0, 2]] + (root[:, [0, 2]] - root[:1, [0, 2]]) * k
+    root[:, 1] *= k
+    off[0] = c.offsets[0] * k
+    return floor_align(c.replace(offsets=off, root=root))
+
+
+def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool = True,
+            redraw: bool = True) -> Clip:
+    """Random mirror, time warp (log-uniform in ``warp``), heading and body. Deterministic in rng."""
+    if rng.random() < mirror_p:
+        c = mirror(c)
+    if warp is not None:
+        c = time_warp(c, float(np.exp(rng.uniform(np.log(warp[0]), np.log(warp[1])))))
+    if heading:
+        c = rotate_heading(c, float(rng.uniform(-np.pi, np.pi)))
+    if redraw:
+        c = redraw_body(c, rng)
+    return c
+
+
+def crop(c: Clip, start: int, n: int) -> Clip:
+    """Frames [start, start + n), the root moved so that frame 0's pelvis is above the origin."""
+    sl = slice(int(start), int(start) + int(n))
+    root = c.root[sl].copy()
+    root[:, [0, 2]] -= root[:1, [0, 2]]
+    return c.replace(pose=c.pose[sl], root=root)
+
+
+# ------------------------------------------------------------------------ real-motion HOI data
+REAL_SPLIT = {"train": "train", "val": "val", "test": "test"}  # dataset split -> library split
+MIN_TRAIN_FRAMES = 126  # a training crop holds one whole 120-frame window
+
+
+def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=None):
+    """A ``dataset.make_sequence`` motion function on the library clips of ``split``: the seed picks
+    a clip (weighted by length), optional augmentation (`augment`), a crop of the requested
+    duration (the whole clip when shorter) and an HOI composition (``compose.compose``)."""
+    from .compose import ComposeConfig, compose
+
+    pool = list(clips if clips is not None else load_library(REAL_SPLIT[split]))
+    if not pool:
+        raise ValueError(f"real_motion_fn: the library has no clips in split {split!r}")
+    cc = compose_config or ComposeConfig()
+    w = np.array([c.n_frames for c in pool], np.float64)
+
+    def fn(seed, duration_s, fps, _synth_config=None):
+        if abs(fps - FPS) > 1e-6:
+            raise ValueError(f"the real-motion library is at {FPS:g} fps, asked for {fps:g}")
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xC4D]))
+        for _ in range(20):
+            c = pool[int(rng.choice(len(pool), p=w / w.sum()))]
+            if augment_motion:
+                c = augment(c, rng)
+            if not augment_motion or c.n_frames >= MIN_TRAIN_FRAMES:
+                break
+        n = min(c.n_frames, int(round(duration_s * fps)))
+        start = int(rng.integers(0, c.n_frames - n + 1))
+        return compose(crop(c, start, n), rng, cc)
+
+    fn.__name__ = f"real_motion_fn[{split}]"
+    return fn
+
+
+def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: int, seed: int,
+                        real_share: float = 0.5, noise=None, train_noise=None, progress: bool = True,
+                        overwrite: bool = False, compose_config=None, name: str = "imuhoi-mixed") -> dict:
+    """The training mixture: in each of train / val / test, the first round(n * (1 - real_share))
+    sequences are procedural (exactly those of ``dataset.build_dataset`` with the same seed) and
+    the rest real-motion HOI (library clips of that split, subject-disjoint; train clips
+    augmented); ``long`` is procedural. -> manifest (written) with ``real_share`` and each
+    sequence's ``source``."""
+    import time
+
+    from tqdm import tqdm
+
+    from . import data, dataset
+
+    if not 0.0 <= real_share <= 1.0:
+        raise ValueError(f"build_mixed_dataset: real_share must be in [0, 1], found {real_share}")
+    counts = {"train": n_train, "val": n_val, "test": n_test, "long": n_long}
+    for s, n in counts.items():
+        if int(n) != n or n < 0:
+            raise ValueError(f"build_mixed_dataset: n_{s} is {n!r}, expected an integer >= 0")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    dataset._clear_dataset_dir(out, overwrite)
+    from .synth import SynthConfig, generate_motion
+
+    synth_cfg = SynthConfig()
+    cc = compose_config
+    fns = {s: real_motion_fn(s, s == "train", cc) for s in ("train", "val", "test")
+           if counts[s] and real_share > 0}
+    splits = {s: [] for s in dataset.SPLITS}
+    seqs = {}
+    t0 = time.perf_counter()
+    total = 0
+    with tqdm(total=sum(counts.values()), desc="mixed data", unit="seq", disable=not progress) as bar:
+        for split in dataset.SPLITS:
+            lo, hi = dataset.LONG_DURATION_S if split == "long" else dataset.TRAIN_DURATION_S
+            n = int(counts[split])
+            n_synth = n if split == "long" else int(round(n * (1.0 - real_share)))
+            nz = train_noise if split == "train" else noise
+            for i in range(n):
+                nm = f"{split}_{i:04d}"
+                sd = dataset.derive_seeds(seed, split, i)
+                real = i >= n_synth
+                fn = fns[split] if real else generate_motion
+                seq = dataset.make_sequence(sd["motion_seed"], lo + (hi - lo) * sd["u"], FPS, synth_cfg, nz,
+                                            name=nm, motion_fn=fn, noise_seed=sd["noise_seed"], dataset=name)
+                data.save_sequence(seq, out / f"{nm}.npz", validate=False)
+                splits[split].append(nm)
+                seqs[nm] = {"split": split, "source": "cmu" if real else "synth",
+                            "motion_seed": sd["motion_seed"], "noise_seed": sd["noise_seed"],
+                            "duration_s": round(seq.duration_s, 6), "n_frames": seq.n_frames,
+                            "object": seq.object, "activity": seq.activity, "subject": seq.subject}
+                total += seq.n_frames
+                bar.update(1)
+    from . import __version__
+    from .compose import ComposeConfig
+
+    manifest = {
+        "schema": data.SCHEMA, "name": name,
+        "source": "mixed: imuhoi_jax.synth.generate_motion and imuhoi_jax.compose on the CMU library "
+                  "(imuhoi_jax.realmotion) + imuhoi_jax.imu.synthesize_imus; " + CREDIT,
+        "created_by": f"imuhoi_jax {__version__} (imuhoi_jax.realmotion.build_mixed_dataset)",
+        "fps": FPS, "seed": int(seed), "real_share": float(real_share), "splits": splits,
+        "generator": synth_cfg.to_dict(), "compose": (cc or ComposeConfig()).to_dict(),
+        "real_subjects": {s: sorted({c.subject for c in load_library(s)}) for s in ("train", "val", "test")},
+        "noise": {s: (None if z is None else z.to_dict())
+                  for s, z in {s: (train_noise if s == "train" else noise) for s in dataset.SPLITS}.items()},
+        "durations_s": {"train_val_test": list(dataset.TRAIN_DURATION_S), "long": list(dataset.LONG_DURATION_S)},
+        "n_frames": total, "sequences": seqs, "sha256": data.dataset_hash(out, list(seqs)),
+    }
+    data.write_manifest(out, manifest)
+    manifest["build_seconds"] = time.perf_counter() - t0
+    return manifest
