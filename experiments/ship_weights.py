@@ -1,6 +1,14 @@
-"""Ship a trained run as ``weights/<name>/``: checkpoint, config, metrics on the synthetic test split.
+"""Ship a trained run as ``weights/<name>/``: checkpoint, config, metrics on the synthetic test split
+(and on the real-motion test split).
 
     .venv/bin/python experiments/ship_weights.py --run runs/synth-v1 --data runs/synth-2026 --name imuhoi-synth-v1
+    .venv/bin/python experiments/ship_weights.py --run runs/v2 --data runs/synth-2026 \
+        --real-data runs/real-test --name imuhoi-v2-real --compare weights/imuhoi-synth-v1
+
+``--real-data``: a real-motion test set (``realmotion.build_mixed_dataset(..., real_share=1)``, CMU
+subject 06); its ``imuhoi eval`` JSON goes into ``metrics.json["real_test"]`` and
+``metrics_real.md``. ``--compare W``: ``comparison.md``, the same sets evaluated with the weights W
+side by side.
 
 ``--data`` is a dataset made by ``imuhoi synth`` (documented seed); its ``test`` split is evaluated
 with both protocols and all three heads (``metrics.json``, the ``imuhoi eval`` JSON), its ``long``
@@ -32,15 +40,22 @@ def main():
     ap.add_argument("--run", required=True, help="training workdir (holds weights/ and config.json)")
     ap.add_argument("--data", required=True, help="evaluation dataset folder (imuhoi synth output)")
     ap.add_argument("--name", default="imuhoi-synth-v1")
+    ap.add_argument("--real-data", default=None, help="real-motion test dataset folder")
+    ap.add_argument("--compare", default=None, help="other weights to evaluate on the same sets (comparison.md)")
     a = ap.parse_args()
     run, data = Path(a.run), Path(a.data)
     params, cfg = load_weights(run / "weights")
     t0 = time.time()
     res = E.evaluate(params, cfg, load_split(data, "test"))
     res["weights"] = a.name
-    res["data"] = str(data)
     res["eval_s"] = round(time.time() - t0, 1)
     lres = E.evaluate(params, cfg, load_split(data, "long"), protocols=("with_root",), curves=True)
+    res["long"] = {k: lres[k] for k in ("n_sequences", "n_frames", "protocols")}
+    if a.real_data:
+        real = load_split(a.real_data, "test")
+        res["real_test"] = E.evaluate(params, cfg, real)
+        res["real_test"]["data"] = _rel(a.real_data)
+    res["data"] = _rel(data)
     out = Path(__file__).resolve().parents[1] / "weights" / a.name
     if out.exists():
         shutil.rmtree(out)
@@ -48,13 +63,65 @@ def main():
     train_manifest = load_manifest(saved["dataset"]) if "dataset" in saved else None
     dataset = {"evaluation": _summary(load_manifest(data)),
                "training": _summary(train_manifest) if train_manifest else None}  # fmt: skip
+    if a.real_data:
+        dataset["real_test"] = _summary(load_manifest(a.real_data))
     save_weights(out, params, saved, extra_files={"metrics.json": E.to_jsonable(res), "dataset.json": dataset})
     E.plot_curves(lres["curves"], out / "curves.png", title=f"{a.name}: cumulative mean error, long synthetic sequences")
     (out / "metrics.md").write_text(E.format_table(res, title=f"{a.name} on the synthetic test split ({data})") + "\n")
     print((out / "metrics.md").read_text())
+    if a.real_data:
+        (out / "metrics_real.md").write_text(E.format_table(res["real_test"], title=f"{a.name} on the real-motion "
+                                                            f"test split ({_rel(a.real_data)})") + "\n")
+        print((out / "metrics_real.md").read_text())
+    if a.compare:
+        (out / "comparison.md").write_text(comparison(a.name, res, a.compare, data, a.real_data))
+        print((out / "comparison.md").read_text())
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     print(f"wrote {out} ({size / 1e6:.1f} MB)")
 
+
+def _rel(p) -> str:
+    """A path relative to the repository when it is inside it, else as given."""
+    p = Path(p).resolve()
+    try:
+        return str(p.relative_to(ROOT))
+    except ValueError:
+        return str(Path(p).name if p.is_absolute() else p)
+
+
+ROWS = (("with_root", "fusion"), ("with_root", "fk_only"), ("with_root", "imu_only"),
+        ("without_root", "fusion"), ("without_root", "fk_only"), ("without_root", "imu_only"))
+COLS = (("obj_err_cm", "Obj Err (cm)"), ("hoi_err_cm", "HOI Err (cm)"), ("pos_err_cm", "Pos Err (cm)"),
+        ("ang_err_deg", "Ang Err (deg)"), ("trans_err_cm", "Trans Err (cm)"), ("jitter_km_s3", "Jitter (km/s³)"))
+
+
+def comparison(name, res, other, data, real_data) -> str:
+    """Markdown: this run and ``other`` weights on the synthetic test, real test and long splits."""
+    params, cfg = load_weights(other)
+    sets = [("synthetic test", res, load_split(data, "test"))]
+    if real_data:
+        sets.append(("real test (CMU subject 06)", res["real_test"], load_split(real_data, "test")))
+    sets.append(("long synthetic (60-120 s)", res["long"], load_split(data, "long")))
+    lines = [f"## {name} vs {Path(other).name}", "",
+             "| Set | Protocol | Head | Weights | " + " | ".join(c for _, c in COLS) + " | Contact F1 L / R |",
+             "|" + "---|" * (5 + len(COLS))]
+    for title, mine, seqs in sets:
+        prots = tuple(mine["protocols"])
+        theirs = E.evaluate(params, cfg, seqs, protocols=prots)
+        for prot, head in ROWS:
+            if prot not in prots:
+                continue
+            for wname, r in ((name, mine), (Path(other).name, theirs)):
+                h = r["protocols"][prot][head]
+                f1 = r["protocols"][prot]["fusion"]
+                f1s = (f"{f1['contact_f1_left']:.3f} / {f1['contact_f1_right']:.3f}"
+                       if head == "fusion" and "contact_f1_left" in f1 else "")
+                lines.append(f"| {title} | {prot.replace('_', ' ')} | {head} | {wname} | "
+                             + " | ".join(f"{h[k]:.2f}" for k, _ in COLS) + f" | {f1s} |")
+    return "\n".join(lines) + "\n"
+
+
+ROOT = Path(__file__).resolve().parents[1]
 
 if __name__ == "__main__":
     main()

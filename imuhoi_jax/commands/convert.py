@@ -1,18 +1,20 @@
-"""`imuhoi convert omomo|behave|imhd`: real HOI datasets -> schema-1 sequences + manifest.json.
+"""`imuhoi convert omomo|behave|imhd|bvh`: real HOI datasets or BVH motion -> schema-1 sequences +
+manifest.json.
 
 See docs/datasets.md for where each dataset and body-model file comes from and what the
-converters assume.
+converters assume, and docs/real-motion.md for BVH (skeletons, rest poses, the HOI composer).
 """
 
-HELP = "convert OMOMO / BEHAVE / IMHD2 into schema-1 sequences (see docs/datasets.md)"
-EXAMPLE = ("imuhoi convert behave --root data/behave --out data/behave_imuhoi "
-           "--body-model models/smplh")
+HELP = "convert OMOMO / BEHAVE / IMHD2 or BVH motion into schema-1 sequences (docs/datasets.md, docs/real-motion.md)"
+EXAMPLE = ("imuhoi convert behave --root data/behave --out data/behave_imuhoi --body-model models/smplh\n"
+           "  imuhoi convert bvh --root mocap/ --out data/mocap_hoi --skeleton auto --objects compose")
 
 _DEFAULT_CROP = {"omomo": "none", "behave": "all", "imhd": "all"}
 
 
 def add_arguments(p):
-    p.add_argument("dataset", choices=("omomo", "behave", "imhd"), help="which dataset")
+    p.add_argument("dataset", choices=("omomo", "behave", "imhd", "bvh"), help="which dataset (bvh: "
+                   "motion capture files, retargeted to SMPL-24, HOI composed on them)")
     p.add_argument("--root", required=True, help="the dataset folder (OMOMO: the folder of its .p "
                    "pickles or one pickle; BEHAVE: the 30 fps params folder; IMHD2: the folder with "
                    "ground_truth/ and imu_preprocessed/)")
@@ -41,7 +43,20 @@ def add_arguments(p):
                    help="test share where the dataset has no split (IMHD2; default 0.2)")
     p.add_argument("--seed", type=int, default=0, help="seed of the generated splits and the crops")
     p.add_argument("--objects", default=None, help="object meshes folder (default: OMOMO "
-                   "<root>/captured_objects, BEHAVE <root>/objects, IMHD2 <root>/object_templates)")
+                   "<root>/captured_objects, BEHAVE <root>/objects, IMHD2 <root>/object_templates); "
+                   "bvh: 'compose' (default: a catalogue object picked up where a hand goes) or 'none' "
+                   "(a static object away from the body, no contact)")
+    g = p.add_argument_group("bvh")
+    g.add_argument("--skeleton", default="auto", help="bvh: auto | cc (Character Creator CC_Base) | cmu "
+                   "(MotionBuilder-friendly CMU / Mixamo names) | smpl (this project's export) | MAP.json "
+                   "({SMPL joint: BVH joint}) (default auto, from the joint names)")
+    g.add_argument("--rest", default=None, help="bvh: the rest (T-pose) reference: zero | FRAME (an index "
+                   "of the clip) | REST.bvh (frame 0 of a file of the same rig) (default: cc -> the "
+                   "shipped CC T-pose, cmu/smpl -> zero)")
+    g.add_argument("--height", type=float, default=None, help="bvh: rescale the body to this height, m "
+                   "(default: keep the file's size; units are detected: m, cm or inches)")
+    g.add_argument("--noise", default="default", choices=("clean", "default", "training"),
+                   help="bvh: noise of the synthesised IMUs (default: realistic test-time noise)")
     p.add_argument("--split", default=None, help="BEHAVE: split.json (default <root>/split.json)")
     p.add_argument("--synth-object-imu", action="store_true",
                    help="IMHD2: synthesise the object IMU instead of keeping the real one")
@@ -65,11 +80,32 @@ def options_from_args(args):
         progress=not args.quiet)
 
 
+def _main_bvh(args) -> int:
+    import sys
+
+    from imuhoi_jax.bvh import BVHError
+    from imuhoi_jax.convert import bvh
+
+    try:
+        m = bvh.convert(args.root, args.out, skeleton=args.skeleton, rest=args.rest, height=args.height,
+                        fps=args.fps, objects=args.objects or "compose", seed=args.seed, noise=args.noise,
+                        overwrite=args.overwrite, progress=not args.quiet)
+    except (BVHError, ValueError, FileNotFoundError, FileExistsError) as e:
+        print(f"imuhoi convert bvh: {e}", file=sys.stderr)
+        return 2
+    worst = max(c["fk_err_max_m"] for c in m["clips"].values())
+    print(f"wrote {len(m['splits']['test'])} sequences ({m['n_frames']} frames at {m['fps']:g} fps, "
+          f"objects {m['objects']}; retarget FK error <= {1000 * worst:.1f} mm) and manifest.json to {args.out}")
+    return 0
+
+
 def main(args) -> int:
     import sys
 
     from imuhoi_jax.convert import get_converter
 
+    if args.dataset == "bvh":
+        return _main_bvh(args)
     try:
         opts = options_from_args(args)
         mod = get_converter(args.dataset)

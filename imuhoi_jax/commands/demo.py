@@ -10,6 +10,8 @@ protocols and all three heads, and writes plots and animations into ``--out``:
   (``weights.png``), per-branch object error (``branch_errors.png``), the gate-logit sensitivity
   map (``sensitivity.png``), the beta-tau sweep (``sweep.png``) and ``analysis.json``;
 - ``demo.gif``: ground truth (left) and prediction (right), ``contact_sheet.png``;
+- ``metrics_real.json`` / ``.md``, ``real_demo.gif``, ``real_contact_sheet.png``: the same on fresh
+  real-motion test sequences (CMU subject 06, never trained on, HOI composed on the motion);
 - ``demo.glb`` (and ``demo.mp4`` when ffmpeg is installed) when the export module is present.
 """
 
@@ -18,13 +20,24 @@ from pathlib import Path
 HELP = "the main job: fresh synthetic test data, shipped weights, metrics table, plots, animation"
 EXAMPLE = "imuhoi demo --out demo_out"
 
-DEFAULT_WEIGHTS = Path(__file__).resolve().parents[2] / "weights" / "imuhoi-synth-v1"
+WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
+
+
+def newest_weights(folder=WEIGHTS_DIR) -> Path:
+    """The shipped weights whose name sorts last (DESIGN 11: names sort so that the newest is last)."""
+    names = sorted(p for p in Path(folder).iterdir() if (p / "config.json").exists()) if Path(folder).is_dir() else []
+    return names[-1] if names else Path(folder) / "imuhoi-v2-real"
+
+
+DEFAULT_WEIGHTS = newest_weights()
 
 
 def add_arguments(p):
     p.add_argument("--out", default="demo_out", help="output folder (created)")
-    p.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help="weights folder (default: the shipped imuhoi-synth-v1)")
+    p.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help=f"weights folder (default: the newest shipped, {DEFAULT_WEIGHTS.name})")
     p.add_argument("--n-test", type=int, default=8, help="number of fresh 5-10 s test sequences (default 8)")
+    p.add_argument("--n-real", type=int, default=4, help="number of fresh real-motion test sequences (CMU "
+                   "subject 06, never trained on, HOI composed on it; default 4)")
     p.add_argument("--n-long", type=int, default=1, help="number of fresh 60-120 s sequences for the drift curves (default 1)")
     p.add_argument("--seed", type=int, default=777, help="seed of the fresh data (the shipped model was trained on seed 2026)")
     p.add_argument("--no-progress", action="store_true")
@@ -39,7 +52,7 @@ def main(args) -> int:
 
     import json
 
-    from imuhoi_jax import analysis, inputs, model
+    from imuhoi_jax import analysis, inputs, model, realmotion
     from imuhoi_jax import evaluate as E
     from imuhoi_jax.checkpoint import CheckpointError, load_weights
     from imuhoi_jax.dataset import build_dataset, load_split
@@ -68,6 +81,19 @@ def main(args) -> int:
     (out / "metrics.md").write_text(table + "\n")
     print(f"[3/5] metrics ({out / 'metrics.json'})\n")
     print(table + "\n")
+    real = []
+    if args.n_real > 0:
+        realmotion.build_mixed_dataset(out / "data_real", 0, 0, args.n_real, 0, args.seed, real_share=1.0,
+                                       noise=NoiseConfig.default(), progress=progress, overwrite=True,
+                                       name="imuhoi-real-test")
+        real = load_split(out / "data_real", "test")
+        rres = E.evaluate(params, cfg, real, progress=progress)
+        E.write_json(rres, out / "metrics_real.json")
+        table = E.format_table(rres, title=f"imuhoi demo: {rres['n_sequences']} real-motion test sequences (CMU "
+                                           f"subject 06, composed HOI), {rres['n_frames']} frames")
+        (out / "metrics_real.md").write_text(table + "\n")
+        print(f"      real motion ({out / 'metrics_real.json'})\n")
+        print(table + "\n")
     if args.n_long > 0:
         long = load_split(data, "long")
         lres = E.evaluate(params, cfg, long, protocols=("with_root",), progress=progress, curves=True)
@@ -86,6 +112,14 @@ def main(args) -> int:
     render_gif(seq, out / "demo.gif", pred=pred)
     render_contact_sheet(seq, out / "contact_sheet.png", pred=pred)
     written += ["demo.gif", "contact_sheet.png"]
+    if real:
+        rs = max(real, key=lambda q: (q.contact.any(1).mean() > 0.2, q.n_frames))
+        ri = inputs.init_from_ground_truth(rs)
+        rp = jax.jit(model.run, static_argnums=1)(params, cfg, inputs.prepare_inputs(rs, cfg, ri), ri).to_numpy()
+        np.savez(out / f"pred_real_{rs.name}.npz", **rp)
+        render_gif(rs, out / "real_demo.gif", pred=rp)
+        render_contact_sheet(rs, out / "real_contact_sheet.png", pred=rp)
+        written += ["real_demo.gif", "real_contact_sheet.png"]
     try:
         from imuhoi_jax import export
     except ImportError:

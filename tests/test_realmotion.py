@@ -1,0 +1,161 @@
+"""The shipped real-motion library, its augmentations, the HOI composer on real motion, and the
+mixed dataset: checked against what holds by construction (rigid holds, still objects at rest,
+mirror symmetry, the floor) and against the shared BVH files when they are beside the checkout."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from imuhoi_jax import body, compose, data, dataset, realmotion
+from imuhoi_jax.compose import ComposeConfig, _lowest, _tilt_deg, _vertices
+
+SHARED_MOCAP = realmotion.Path(__file__).resolve().parents[2] / "shared" / "mocap" / "cmu"
+
+
+@pytest.fixture(scope="module")
+def library():
+    return realmotion.load_library()
+
+
+def test_library_splits_by_subject(library):
+    assert len(library) == 46
+    n = sum(c.n_frames for c in library)
+    assert 5.5 * 60 * 30 < n < 5.8 * 60 * 30  # ~5.6 minutes at 30 fps
+    by_split = {s: {c.subject for c in library if c.split == s} for s in ("train", "val", "test")}
+    assert by_split == {"train": {"002", "005"}, "val": {"003"}, "test": {"006"}}
+    assert realmotion.CREDIT in realmotion.library_meta()["credit"]
+    for c in library:
+        R = c.pose
+        np.testing.assert_allclose(np.swapaxes(R, -1, -2) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-4)
+
+
+@pytest.mark.skipif(not SHARED_MOCAP.is_dir(), reason="shared/mocap not beside the checkout")
+def test_library_matches_fresh_retarget(library):
+    from imuhoi_jax import bvh
+
+    for c in library[::9]:
+        r = bvh.retarget(bvh.read_bvh(SHARED_MOCAP / f"{c.name}.bvh"), skeleton="cc", fps=30.0)
+        _, j = c.joints()
+        assert np.abs(j - r["joints"]).max() < 1e-3  # int16 quaternions + float32 root
+
+
+def test_mirror_is_a_reflection(library):
+    c = library[4]
+    m = realmotion.mirror(c)
+    _, j = c.joints()
+    _, jm = m.joints()
+    swap = realmotion._MIRROR
+    np.testing.assert_allclose(jm, j[:, swap] * np.array([-1.0, 1.0, 1.0]), atol=1e-9)
+    np.testing.assert_allclose(realmotion.mirror(m).pose, c.pose, atol=1e-12)
+
+
+def test_time_warp_and_heading(library):
+    c = library[4]
+    np.testing.assert_allclose(realmotion.time_warp(c, 1.0).pose, c.pose)
+    w = realmotion.time_warp(c, 2.0)  # integer ratio: every other frame
+    np.testing.assert_allclose(w.pose, c.pose[::2])
+    assert abs(realmotion.time_warp(c, 0.8).n_frames - c.n_frames / 0.8) <= 1.5
+    h = realmotion.rotate_heading(c, 0.7)
+    _, j = c.joints()
+    _, jh = h.joints()
+    Ry = np.array([[np.cos(0.7), 0, np.sin(0.7)], [0, 1, 0], [-np.sin(0.7), 0, np.cos(0.7)]])
+    np.testing.assert_allclose(jh, j @ Ry.T, atol=1e-9)
+
+
+def test_redraw_body_keeps_rotations_and_floor(library):
+    c = library[10]
+    r = realmotion.redraw_body(c, np.random.default_rng(3))
+    np.testing.assert_allclose(r.pose, c.pose)
+    _, j = r.joints()
+    low = np.percentile(j[:, [7, 8, 10, 11], 1].min(1), 1.0)
+    assert abs(low - realmotion.FOOT_CLEARANCE) < 1e-9
+    ratio = np.linalg.norm(r.offsets[1:], axis=-1) / np.linalg.norm(c.offsets[1:], axis=-1)
+    assert not np.allclose(ratio, 1.0) and np.all((ratio > 0.7) & (ratio < 1.3))
+
+
+def _segments(mask):
+    m = np.concatenate([[False], mask, [False]]).astype(int)
+    d = np.diff(m)
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_composed_hoi_is_physical(library, seed):
+    rng = np.random.default_rng(seed)
+    clip = realmotion.augment(library[(seed * 7) % len(library)], rng)
+    m = compose.compose(clip, rng)
+    spec = compose.OBJECTS[m["object"]]
+    T = m["pose"].shape[0]
+    for k in ("obj_pos", "obj_rot", "contact", "foot_contact", "obj_moving", "joints"):
+        assert m[k].shape[0] == T and np.all(np.isfinite(m[k].astype(float)))
+    # the joints are the FK of the pose (what the IMU synthesis sees)
+    j = np.asarray(body.forward_kinematics(m["offsets"], m["pose"], m["root"])[1])
+    np.testing.assert_allclose(j, m["joints"], atol=1e-4)
+    R = m["obj_rot"].astype(np.float64)
+    c = m["obj_pos"] - np.einsum("tij,j->ti", R, spec.ref_point)
+    verts = _vertices(spec.name)
+    assert np.all(_lowest(verts, R, c) > -0.011), "object below the floor"
+    con = m["contact"]
+    free = ~con.any(1)
+    # at rest: not moving at all, and nearly upright
+    still = free[1:] & free[:-1]
+    assert np.abs(np.diff(m["obj_pos"], axis=0)[still]).max(initial=0) < 1e-6
+    assert np.all(_tilt_deg(R[free]) <= ComposeConfig().max_rest_tilt_deg + 1e-3)
+    assert not m["obj_moving"][1:][still].any()
+    # rigid one-hand holds: the wrist's offset in the object frame is constant within a segment
+    two = "two_hand" in m["activity"]
+    for h, jw in ((0, 20), (1, 21)):
+        for a, b in _segments(con[:, h]):
+            sole = ~con[a:b, 1 - h]
+            if two or sole.sum() < 2:
+                continue
+            off = np.einsum("tji,tj->ti", R[a:b], m["joints"][a:b, jw] - m["obj_pos"][a:b])[sole]
+            assert np.abs(off - off[0]).max() < 1e-3, (h, a, b)
+            # the wrist sits at the grasp's standoff from the object
+            d = np.linalg.norm(m["joints"][a:b, jw] - c[a:b], axis=-1)
+            assert d.max() < 0.6
+
+
+def test_compose_deterministic_and_idle(library):
+    c = library[12]
+    a = compose.compose(c, np.random.default_rng(5))
+    b = compose.compose(c, np.random.default_rng(5))
+    for k in ("obj_pos", "contact", "obj_rot"):
+        np.testing.assert_array_equal(a[k], b[k])
+    idle = compose.compose(c, np.random.default_rng(5), ComposeConfig(p_idle=1.0))
+    assert not idle["contact"].any() and np.ptp(idle["obj_pos"], 0).max() == 0.0
+    # away from the body's path
+    d = np.linalg.norm((idle["joints"][:, 0] - idle["obj_pos"])[:, [0, 2]], axis=-1)
+    assert d.min() > 0.4
+
+
+def test_compose_shares_over_the_library(library):
+    """Over many compositions: all kinds of holds occur and about half the frames are contact."""
+    kinds, frac = set(), []
+    for i in range(40):
+        rng = np.random.default_rng(100 + i)
+        m = compose.compose(realmotion.augment(library[i % len(library)], rng), rng)
+        kinds.update(m["activity"].split("+")[1:])
+        frac.append(m["contact"].any(1).mean())
+    assert {"hold_L", "hold_R", "transfer", "idle"} <= kinds
+    assert 0.3 < np.mean(frac) < 0.8
+
+
+def test_mixed_dataset(tmp_path):
+    m = realmotion.build_mixed_dataset(tmp_path / "mix", 4, 2, 2, 0, seed=3, real_share=0.5, progress=False)
+    src = {k: v["source"] for k, v in m["sequences"].items()}
+    assert [src[f"train_{i:04d}"] for i in range(4)] == ["synth", "synth", "cmu", "cmu"]
+    subj = {k: v["subject"] for k, v in m["sequences"].items() if v["source"] == "cmu"}
+    assert {subj["train_0002"], subj["train_0003"]} <= {"cmu_002", "cmu_005"}
+    assert subj["val_0001"] == "cmu_003" and subj["test_0001"] == "cmu_006"
+    seqs = dataset.load_split(tmp_path / "mix", "train")
+    assert all(s.n_frames >= realmotion.MIN_TRAIN_FRAMES for s in seqs)
+    assert data.load_manifest(tmp_path / "mix", verify_hash=True)["real_share"] == 0.5
+    # the procedural part is exactly dataset.build_dataset's
+    ref = dataset.build_dataset(tmp_path / "ref", 2, 0, 0, 0, seed=3, progress=False)
+    for i in range(2):
+        a = data.load_sequence(tmp_path / "mix" / f"train_{i:04d}.npz")
+        b = data.load_sequence(tmp_path / "ref" / f"train_{i:04d}.npz")
+        np.testing.assert_array_equal(a.imu_acc, b.imu_acc)
+        np.testing.assert_array_equal(a.pose, b.pose)
