@@ -24,11 +24,15 @@ COMMANDS = {
     "analyze": (9, "differentiable analysis of the contact-gated fusion"),
     "render": (3, "render a sequence (and a prediction) as GIF / MP4 / GLB"),
     "bench": (4, "offline and streaming throughput of the model"),
+    "import-imu": (14, "read vendor IMU exports (Xsens DOT / MT, generic CSV) into a schema-1 sequence"),
+    "calibrate": (14, "sensor-to-bone calibration from a still T-pose / N-pose"),
+    "stream": (14, "run the model live on UDP sensor frames, JSON lines out"),
+    "export": (14, "export a prediction as BVH motion or a Rerun recording"),
 }
 
 
 def _module_name(name: str) -> str:
-    return f"imuhoi_jax.commands.{name}"
+    return f"imuhoi_jax.commands.{name.replace('-', '_')}"
 
 
 def _has_module(name: str) -> bool:
