@@ -34,6 +34,10 @@ def add_arguments(p):
     p.add_argument("--on-invalid", choices=("error", "hold"), default="error",
                    help="a NaN/Inf or missing sensor sample: stop with an error naming frame and sensor (default) "
                         "or hold the last valid sample and flag the frame (output key invalid_frame)")  # fmt: skip
+    p.add_argument("--calibration", metavar="CALIB.json",
+                   help="`imuhoi calibrate` output: corrects the IMU signals (mountings, heading, accelerometer "
+                        "bias) and takes S0 from it (the calibration pose at frame 0; --obj-pos overrides its object "
+                        "position)")  # fmt: skip
     p.add_argument("--head", choices=("fusion", "fk_only", "imu_only"),
                    help="object head written as obj_pos (default: the config's, normally fusion)")
 
@@ -78,6 +82,10 @@ def _initial_state(args, seq):
 
     from imuhoi_jax import inputs
 
+    if getattr(args, "calibration", None):
+        from imuhoi_jax import calibration
+
+        return calibration.initial_state(args.calibration, obj_pos=args.obj_pos)
     if args.calibrated_init:
         if args.obj_pos is None:
             raise ValueError("--calibrated-init needs --obj-pos X Y Z (the object's position at frame 0)")
@@ -104,6 +112,10 @@ def main(args) -> int:
 
     try:
         seq = _load_input(args.input)
+        if getattr(args, "calibration", None):
+            from imuhoi_jax import calibration
+
+            seq = {**calibration.apply_calibration(seq, args.calibration), "fps": seq.fps}
         params, cfg, random_init = _model(args)
         if args.head:
             import dataclasses
