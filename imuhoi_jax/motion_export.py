@@ -7,7 +7,7 @@ position channels are the predicted pelvis position in world and every joint's r
 (order Z, Y, X: R_local = R_Z R_Y R_X, degrees) its predicted local rotation. Bone offsets are
 recovered from the prediction itself (``offsets_from_motion``: joints = FK(offsets, pose, root)
 holds for every frame, so the offset of joint j is the mean over frames of G_parentᵀ (p_j - p_parent))
-unless given. Leaf joints (feet, head, hands) end in an End Site a few cm along the bone.
+unless given. Leaf joints (feet, head, hands) end in an End Site 10 cm along the bone.
 In Blender: File > Import > Motion Capture (.bvh), scale 1, forward -Z / up Y as in the
 importer's defaults for Y-up files (docs/sensors.md).
 
@@ -30,8 +30,6 @@ from . import body
 from . import rotations_np as rn
 
 BVH_ORDER = "ZYX"
-_END_SITES = {"left_foot": (0.0, 0.0, 0.05), "right_foot": (0.0, 0.0, 0.05), "head": (0.0, 0.1, 0.0),
-              "left_hand": (0.05, 0.0, 0.0), "right_hand": (-0.05, 0.0, 0.0)}  # fmt: skip
 
 
 def _global_rotations(pose):
@@ -84,62 +82,25 @@ def _motion_arrays(pred, offsets=None):
 
 def write_bvh(pred, path, fps: float | None = None, offsets=None) -> None:
     """Write ``pred`` (a mapping with ``pose`` (T, 24, 3, 3) local, ``root`` (T, 3), and
-    ``joints`` (T, 24, 3) or ``offsets`` (24, 3)) as BVH (module docstring), atomically."""
+    ``joints`` (T, 24, 3) or ``offsets`` (24, 3)) as BVH (module docstring), atomically; the text
+    itself is ``bvh.smpl_clip`` + ``bvh.write_bvh``, the inverse of the project's BVH importer."""
+    import os
+
+    from . import bvh
+
     pose, root, off = _motion_arrays(pred, offsets)
     fps = float(pred.get("fps", 30.0) if fps is None else fps)
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps: expected a positive number, found {fps}")
-    children = {j: [c for c in range(24) if body.SMPL_PARENTS[c] == j] for j in range(24)}
-    out = ["HIERARCHY"]
-
-    def emit(j, depth):
-        ind = "  " * depth
-        name = body.JOINT_NAMES[j]
-        o = np.zeros(3) if j == 0 else off[j]
-        out.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {name}")
-        out.append(f"{ind}{{")
-        out.append(f"{ind}  OFFSET {o[0]:.6f} {o[1]:.6f} {o[2]:.6f}")
-        rot = " ".join(f"{a}rotation" for a in BVH_ORDER)
-        out.append(f"{ind}  CHANNELS 6 Xposition Yposition Zposition {rot}" if j == 0 else f"{ind}  CHANNELS 3 {rot}")
-        for c in children[j]:
-            emit(c, depth + 1)
-        if not children[j]:
-            e = _END_SITES.get(name, (0.0, 0.05, 0.0))
-            out.extend([f"{ind}  End Site", f"{ind}  {{", f"{ind}    OFFSET {e[0]:.6f} {e[1]:.6f} {e[2]:.6f}", f"{ind}  }}"])
-        out.append(f"{ind}}}")
-
-    emit(0, 0)
-    order = []
-
-    def dfs(j):
-        order.append(j)
-        for c in children[j]:
-            dfs(c)
-
-    dfs(0)
-    eul = np.degrees(rn.matrix_to_euler(pose[:, order], BVH_ORDER))  # (T, 24, 3)
-    T = pose.shape[0]
-    out += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / fps:.8f}"]
-    vals = np.concatenate([root, eul.reshape(T, -1)], 1)
-    out += [" ".join(f"{v:.6f}" for v in row) for row in vals]
-    _write_text(path, "\n".join(out) + "\n")
-
-
-def _write_text(path, text):
-    import os
-    import tempfile
-
+    clip = bvh.smpl_clip(off, pose, root, fps, order=BVH_ORDER)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = path.with_name(f".{path.name}.tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        bvh.write_bvh(tmp, clip)
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 # ----------------------------------------------------------------------------------- Rerun

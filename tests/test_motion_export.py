@@ -185,3 +185,18 @@ def test_rrd_without_rerun_is_a_clear_error(seq, tmp_path, monkeypatch):
     monkeypatch.setattr(motion_export, "rerun_available", lambda: False)
     with pytest.raises(RuntimeError, match=r"pip install 'imuhoi-jax\[rerun\]'"):
         motion_export.write_rrd(_pred(seq), tmp_path / "r.rrd")
+
+
+def test_bvh_round_trip_through_the_importer(seq, tmp_path):
+    """Our export -> imuhoi_jax.bvh (the BVH importer of issue 12, skeleton auto, rest = zero
+    pose) reproduces the predicted joints within 1e-4 m."""
+    from imuhoi_jax import bvh
+
+    p = tmp_path / "m.bvh"
+    motion_export.write_bvh(_pred(seq), p)
+    out = bvh.retarget(bvh.read_bvh(p), skeleton="auto", rest=None, fps=30.0)
+    assert out["info"]["skeleton"] == "smpl"
+    J = out["joints"]
+    shift = (J - seq.joints)[:, 0].mean(0)  # the importer puts frame 0's pelvis above the origin, feet on the floor
+    assert np.abs(J - shift - seq.joints).max() < 1e-4
+    assert np.abs(out["offsets"][1:] - seq.offsets[1:]).max() < 1e-4
