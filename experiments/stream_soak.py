@@ -59,8 +59,7 @@ def main():
     server = stream.StreamServer(runner, None, f"udp://127.0.0.1:{sink.getsockname()[1]}", idle_timeout_s=30.0,
                                  max_frames=N + 1, log=sys.stderr, sock=srv_sock)  # fmt: skip
     t_compile = time.perf_counter()
-    runner.run(acc[0], ori[0])  # compile + frame 0 (S0 from it), outside the timed part
-    runner.carry = None
+    runner.warmup()  # compile, outside the timed part
     t_compile = time.perf_counter() - t_compile
     out = {}
     th = threading.Thread(target=lambda: out.setdefault("summary", server.serve()), daemon=True)

@@ -267,6 +267,12 @@ class StreamRunner:
             init = inputs.init_from_calibration(self.obj_pos, height=self.height, obj_rot=obj_rot, heading=heading)
         self.carry = jax.jit(model.init_carry, static_argnums=1)(self.params, self.cfg, init)
 
+    def warmup(self):
+        """Compile the step (and S0) on a neutral frame, then forget it: the first real frame
+        then runs in milliseconds instead of waiting for XLA."""
+        self.run(np.zeros((7, 3), np.float32), np.tile(np.eye(3, dtype=np.float32), (7, 1, 1)))
+        self.carry = None
+
     def run(self, acc, ori):
         """One frame: acc (7, 3), ori (7, 3, 3) float32, NaN where missing (None: all missing).
         -> (dict of numpy outputs, the object orientation used (3, 3))."""
@@ -308,6 +314,15 @@ def parse_address(text: str, what: str, allow_remote: bool = False):
     return host, int(port)
 
 
+def parse_out(out: str, allow_remote: bool = False):
+    """--out "-" -> None (stdout); "udp://HOST:PORT" -> (host, port)."""
+    if out == "-":
+        return None
+    if not out.startswith("udp://"):
+        raise ValueError(f"--out {out!r}: expected udp://HOST:PORT or -")
+    return parse_address(out[6:], "--out", allow_remote)
+
+
 class StreamServer:
     """UDP in, JSON lines out. ``serve()`` runs until ``{"end": true}``, ``max_frames`` output
     frames, or ``idle_timeout_s`` without a datagram; -> summary dict."""
@@ -325,11 +340,8 @@ class StreamServer:
             sock.bind((host, port))
         self.sock = sock
         self.address = sock.getsockname()
-        self.out_addr, self.out_sock = None, None
-        if out != "-":
-            if not out.startswith("udp://"):
-                raise ValueError(f"--out {out!r}: expected udp://HOST:PORT or -")
-            self.out_addr = parse_address(out[6:], "--out", allow_remote)
+        self.out_addr, self.out_sock = parse_out(out, allow_remote), None
+        if self.out_addr is not None:
             self.out_sock = socket.socket(socket.AF_INET6 if ":" in self.out_addr[0] else socket.AF_INET,
                                           socket.SOCK_DGRAM)  # fmt: skip
         self.counts = collections.Counter()

@@ -83,9 +83,14 @@ def _compare(recs, ref, frames):
             np.testing.assert_allclose(np.asarray(r[k]), ref[k][t], atol=2e-5, err_msg=f"frame {t} key {k}")
 
 
-def test_loopback_equals_infer_stream(setup):
+@pytest.fixture(scope="module")
+def ref(setup):
+    d = setup[0]
+    return _infer_stream(d, d / "seq.npz", d / "ref.npz")
+
+
+def test_loopback_equals_infer_stream(setup, ref):
     d, seq, params, cfg = setup
-    ref = _infer_stream(d, d / "seq.npz", d / "ref.npz")
     T = seq.n_frames
     recs, summary = _serve(params, cfg, lambda a: stream.send_sequence(seq, a, layout="binary-matrix"))
     assert summary["frames_out"] == T and summary["ok"] == T and summary["malformed"] == 0
@@ -177,3 +182,35 @@ def test_sequencer_bounded_buffer():
     s.push(11, "l", 2.6)
     s.push(11, "l", 2.7)
     assert s.counts["duplicate"] == 1
+
+
+def test_cli_stream_json_lines_on_stdout(setup, ref):
+    import os
+    import subprocess
+    import sys
+    import time
+
+    d, seq, _, _ = setup
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1]), JAX_PLATFORMS="cpu")
+    p = subprocess.Popen([sys.executable, "-m", "imuhoi_jax.cli", "stream", "--config", str(d / "tiny.json"),
+                          "--listen", f"127.0.0.1:{port}", "--obj-pos", "0.3", "0", "0.5", "--idle-timeout", "60"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    try:
+        deadline = time.time() + 300
+        while time.time() < deadline:  # wait for "listening" (after the compilation)
+            line = p.stderr.readline()
+            if "listening" in line or not line:
+                break
+        stream.send_sequence(seq, ("127.0.0.1", port), layout="json", fps=200)
+        out, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    recs = [json.loads(x) for x in out.splitlines()]
+    assert len(recs) == seq.n_frames and '"ok": %d' % seq.n_frames in err
+    _compare(recs, ref, range(seq.n_frames))

@@ -39,6 +39,10 @@ def main(args) -> int:
     try:
         params, cfg, random_init = _model(SimpleNamespace(weights=args.weights, config=args.config, seed=args.seed))
         runner = stream.StreamRunner(params, cfg, calib=args.calibration, obj_pos=args.obj_pos, height=args.height)
+        stream.parse_address(args.listen, "--listen", args.allow_remote)  # fail before compiling
+        stream.parse_out(args.out, args.allow_remote)
+        print("imuhoi stream: compiling the per-frame step ...", file=sys.stderr, flush=True)
+        runner.warmup()
         server = stream.StreamServer(runner, args.listen, args.out, window=args.window, max_wait_s=args.max_wait,
                                      idle_timeout_s=args.idle_timeout, max_frames=args.max_frames,
                                      allow_remote=args.allow_remote)  # fmt: skip
