@@ -235,3 +235,45 @@ def initial_state(calib, obj_pos=None):
     pose = calibration_pose(c["pose"]).astype(np.float32)
     _, joints = body.forward_kinematics(base.offsets, pose, base.root)
     return base.replace(pose=jnp.asarray(pose), joints=jnp.asarray(joints, jnp.float32))
+
+
+# ----------------------------------------------------------------------------------- synthetic checks
+
+
+def random_mounts(rng, max_deg: float = 45.0, min_deg: float = 10.0) -> np.ndarray:
+    """Six random sensor-in-bone rotations for checks: the pelvis a pure tilt (swing about a
+    horizontal axis; its twist defines forward), the others about any axis; angles uniform in
+    [min_deg, max_deg]. -> (6, 3, 3)."""
+    ax = rng.normal(size=(6, 3))
+    ax[0, 1] = 0.0
+    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+    ang = np.radians(rng.uniform(min_deg, max_deg, 6))
+    K = np.zeros((6, 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -ax[:, 2], ax[:, 1], -ax[:, 0]
+    K -= np.swapaxes(K, 1, 2)
+    a = ang[:, None, None]
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
+
+
+def simulate_still_pose(pose: str, mounts, heading: float, seconds: float = 2.5, fps: float = 30.0, seed: int = 0,
+                        sway_deg: float = 0.3, acc_sigma: float = 0.05, acc_bias: float = 0.05):  # fmt: skip
+    """IMU readings of a subject holding the calibration pose (facing +Z, every joint swaying by
+    ``sway_deg``), sensors mounted with ``mounts`` (6, 3, 3), seen from a world turned by
+    ``heading`` (rad) about +Y; sensor-frame accelerometer bias (std ``acc_bias``) and white
+    noise. -> (dict of the four IMU arrays + fps, bias (7, 3))."""
+    rng = np.random.default_rng(seed)
+    T = int(round(seconds * fps))
+    aa = rng.normal(size=(T, 24, 3)) * np.radians(sway_deg)
+    K = np.zeros((T, 24, 3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -aa[..., 2], aa[..., 1], -aa[..., 0]
+    K -= np.swapaxes(K, -1, -2)
+    sway = np.eye(3) + K + 0.5 * K @ K  # second order: |angle| < 1°
+    pose_t = rn.orthonormalize(calibration_pose(pose)[None] @ sway)
+    B = np.stack([_global_rotations(p) for p in pose_t])[:, list(body.IMU_JOINTS_ORI)]
+    W = rn.axis_rotation("Y", heading)
+    ori = W @ B @ np.asarray(mounts, np.float64)
+    obj = np.broadcast_to(W @ rn.axis_rotation("Y", 0.4), (T, 3, 3))
+    b = rng.normal(size=(7, 3)) * acc_bias
+    R7 = np.concatenate([ori, obj[:, None]], 1)
+    acc = np.einsum("tsij,tsj->tsi", R7, b[None] + rng.normal(size=(T, 7, 3)) * acc_sigma)
+    return {"fps": fps, "imu_ori": ori, "imu_acc": acc[:, :6], "obj_imu_ori": obj.copy(), "obj_imu_acc": acc[:, 6]}, b

@@ -25,33 +25,11 @@ FPS = 30.0
 
 
 def _mounts(rng):
-    """Six sensor-in-bone rotations: the pelvis a pure tilt (swing about a horizontal axis, its
-    twist about the vertical defines forward), the others about any axis; angles up to 45°."""
-    ax = rng.normal(size=(6, 3))
-    ax[0, 1] = 0.0
-    ax /= np.linalg.norm(ax, axis=1, keepdims=True)
-    ang = np.radians(rng.uniform(10, 45, 6))
-    return Rotation.from_rotvec(ax * ang[:, None]).as_matrix()
+    return calibration.random_mounts(rng)
 
 
-def _still_clip(pose_name, mounts, heading, seconds=2.5, seed=0, bias=0.05):
-    """IMU readings of a subject holding the calibration pose (facing +Z) with 0.3° sway,
-    as seen from a world turned by ``heading`` about +Y; accelerometer noise and bias."""
-    rng = np.random.default_rng(seed)
-    T = int(seconds * FPS)
-    pose = np.broadcast_to(calibration.calibration_pose(pose_name), (T, 24, 3, 3)).copy()
-    sway = Rotation.from_rotvec(rng.normal(size=(T, 24, 3)).reshape(-1, 3) * np.radians(0.3)).as_matrix()
-    pose = pose @ sway.reshape(T, 24, 3, 3)
-    g, _ = body.forward_kinematics(body.default_offsets(), pose, np.zeros((T, 3)))
-    B = np.asarray(g, np.float64)[:, list(body.IMU_JOINTS_ORI)]
-    W = rn.axis_rotation("Y", heading)
-    ori = W @ B @ mounts
-    b = rng.normal(size=(7, 3)) * bias  # sensor-frame accelerometer bias
-    obj = np.broadcast_to(W @ rn.axis_rotation("Y", 0.4), (T, 3, 3))
-    acc_sensor = b[None] + rng.normal(size=(T, 7, 3)) * 0.05
-    R7 = np.concatenate([ori, obj[:, None]], 1)
-    acc = np.einsum("tsij,tsj->tsi", R7, acc_sensor)
-    return {"fps": FPS, "imu_ori": ori, "imu_acc": acc[:, :6], "obj_imu_ori": obj, "obj_imu_acc": acc[:, 6]}, b
+def _still_clip(pose_name, mounts, heading, seconds=2.5, seed=0):
+    return calibration.simulate_still_pose(pose_name, mounts, heading, seconds=seconds, fps=FPS, seed=seed)
 
 
 @pytest.mark.parametrize("pose_name", ["tpose", "npose"])
