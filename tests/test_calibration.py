@@ -14,9 +14,8 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body, calibration, dataset, inputs, load_weights, metrics, model
+from imuhoi_jax import calibration, dataset, inputs, load_weights, metrics, model
 from imuhoi_jax import rotations_np as rn
 
 ROOT = Path(__file__).parents[1]

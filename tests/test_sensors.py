@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from imuhoi_jax import data, dataset, sensors
 from imuhoi_jax import rotations_np as rn
-from imuhoi_jax.sensors import importer, readers
+from imuhoi_jax.sensors import readers
 
 FIX = Path(__file__).parent / "fixtures" / "imu_exports"
 DOT_RT = FIX / "xsens-dot-realtime"

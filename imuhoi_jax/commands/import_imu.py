@@ -41,7 +41,6 @@ def add_arguments(p):
 
 
 def main(args) -> int:
-    import json
     import sys
     import warnings
     from pathlib import Path
