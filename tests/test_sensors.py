@@ -375,3 +375,25 @@ def test_property_generic_csv_any_numbers(tmp_path, values, rows):
     for k in ("imu_acc", "imu_ori", "obj_imu_acc", "obj_imu_ori"):
         assert np.isfinite(getattr(seq, k)).all()
     assert math.isclose(seq.fps, 30.0)
+
+
+def test_mt_quaternion_variant_and_packet_counter_wrap(tmp_path):
+    """MT Manager layout with Quat_q0..q3 and FreeAcc_E/N/U, empty SampleTimeFine, CRLF, and the
+    16-bit PacketCounter wrapping from 65535 to 0 mid-file."""
+    n = 150
+    t, q, acc = _smooth_signals(n, 2, rate=100.0)
+    pc = (65536 - 60 + np.arange(n)) % 65536
+    head = "// Start Time: Unknown\r\n// Update Rate: 100.0Hz\r\n// Filter Profile: human (46.1)\r\n"
+    cols = "PacketCounter\tSampleTimeFine\tQuat_q0\tQuat_q1\tQuat_q2\tQuat_q3\tFreeAcc_E\tFreeAcc_N\tFreeAcc_U\r\n"
+    rows = "".join(f"{c:05d}\t\t" + "\t".join(f"{v:.6f}" for v in (*qq, *aa)) + "\r\n" for c, qq, aa in zip(pc, q, acc))
+    for s in ("00B40001", "00B40002"):
+        (tmp_path / f"MT_0_{s}.txt").write_text(head + cols + rows, newline="")
+    m = {k: "00B40001" for k in SLOTS} | {"object": "00B40002"}
+    with pytest.warns(UserWarning):
+        seq, rep = sensors.import_imu("xsens-mt", tmp_path, m)
+    r = rep["sensors"]["pelvis"]
+    assert r["clock_wraps"] == 1 and r["time_column"] == "PacketCounter" and r["orientation"] == "quat"
+    assert seq.n_frames == int((n - 1) / 100 * 30) + 1 and rep["held_frames_any"] == 0
+    k = np.arange(seq.n_frames)
+    want = M @ Rotation.from_quat(q[np.round(k * 100 / 30).astype(int)], scalar_first=True).as_matrix()
+    np.testing.assert_allclose(seq.imu_ori[::3, 0], want[::3], atol=1e-5)  # every 3rd frame is on a sample
