@@ -65,9 +65,11 @@ def main():
                "training": _summary(train_manifest) if train_manifest else None}  # fmt: skip
     if a.real_data:
         dataset["real_test"] = _summary(load_manifest(a.real_data))
+    if "dataset" in saved:  # the training data, named relative to the repository (runs/...)
+        saved["dataset"] = _rel_run(saved["dataset"], run)
     save_weights(out, params, saved, extra_files={"metrics.json": E.to_jsonable(res), "dataset.json": dataset})
     E.plot_curves(lres["curves"], out / "curves.png", title=f"{a.name}: cumulative mean error, long synthetic sequences")
-    (out / "metrics.md").write_text(E.format_table(res, title=f"{a.name} on the synthetic test split ({data})") + "\n")
+    (out / "metrics.md").write_text(E.format_table(res, title=f"{a.name} on the synthetic test split ({_rel(data)})") + "\n")
     print((out / "metrics.md").read_text())
     if a.real_data:
         (out / "metrics_real.md").write_text(E.format_table(res["real_test"], title=f"{a.name} on the real-motion "
@@ -78,6 +80,15 @@ def main():
         print((out / "comparison.md").read_text())
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     print(f"wrote {out} ({size / 1e6:.1f} MB)")
+
+
+def _rel_run(path, run) -> str:
+    """A training dataset path as ``runs/<run>/<...>`` when it lies in the run folder."""
+    p, run = Path(path).resolve(), Path(run).resolve()
+    try:
+        return str(Path("runs") / run.name / p.relative_to(run))
+    except ValueError:
+        return _rel(path)
 
 
 def _rel(p) -> str:
