@@ -13,7 +13,17 @@ Random weights (the numbers do not depend on their values), default model sizes 
 - FLOPs per frame: XLA's ``cost_analysis()`` of the compiled *step* (one frame, no loops, so the
   count is exact for what XLA runs) and an analytic count of the per-frame matmuls from the
   parameter shapes (2 * rows * cols per weight matrix, init MLPs excluded).
-The machine is shared (2 cores here): the load average before and after is recorded.
+- training (``--compare-torch`` or ``--train``): frames/s of the real Stage II+III joint training
+  step of ``imuhoi train`` (``train._stage_fns(..., "joint")``: inputs from the raw windows,
+  forward, loss, backward, AdamW with clipping; no augmentation) on ``--train-batch`` windows of
+  ``--train-frames`` frames of a synthetic sequence.
+``--compare-torch`` times the PyTorch twin (``experiments/torch_twin.py``: nn.LSTM over whole
+sequences, Stage III as the official per-frame loop, ``torch.inference_mode``) on the same
+weights and inputs, interleaved with the JAX calls round by round, and adds ``"torch"`` (the same
+figures plus ``train_frames_per_s``) and ``"ratios"`` (> 1: JAX faster) to the JSON. torch runs
+with the faster of 1 and all cores' threads (a short probe picks; under load, OpenMP with 2
+threads on 2 busy cores was 14x slower than 1 thread here), JAX with XLA's default.
+The machine is shared (2 cores here): the load average before, during and after is recorded.
 """
 
 HELP = "offline frames/s and streaming ms/frame of the model (random weights), --json to save"
@@ -30,6 +40,11 @@ def add_arguments(p):
     p.add_argument("--fuse-heads", type=int, choices=(0, 1), help="override cfg.fuse_heads (streaming step)")
     p.add_argument("--fuse-heads-offline", type=int, choices=(0, 1), help="override cfg.fuse_heads_offline (run)")
     p.add_argument("--unroll", type=int, help="override cfg.unroll (lax.scan unroll of the LSTM layers)")
+    p.add_argument("--compare-torch", action="store_true",
+                   help="also time the PyTorch twin (experiments/torch_twin.py), interleaved; needs torch")
+    p.add_argument("--train", action="store_true", help="also time the joint training step (implied by --compare-torch)")
+    p.add_argument("--train-batch", type=int, default=16, help="windows per training step")
+    p.add_argument("--train-frames", type=int, default=120, help="frames per training window")
 
 
 def random_sequence(T: int, seed: int = 0) -> dict:
@@ -89,6 +104,7 @@ class Bench:
         seq = random_sequence(T)
         init = inputs.init_from_ground_truth(seq)
         x = inputs.prepare_inputs(seq, cfg, init)
+        self.x, self.init = x, init
         t0 = time.perf_counter()
         jax.jit(lambda p, x, i: model.run(p, cfg, x, i)).lower(params, x, init).compile()
         self.compile_s = time.perf_counter() - t0
@@ -132,12 +148,16 @@ class Bench:
         self.offline_times[B].append(time.perf_counter() - t)
 
     def time_stream(self, n=None):
+        self.time_stream_frames(slice(None, n))
+
+    def time_stream_frames(self, sl):
+        """Stream ``self.frames[sl]`` from the initial carry."""
         import time
 
         import jax
 
         carry = carry2 = self.carry0
-        for f in self.frames[:n]:  # the two step variants alternate frame by frame
+        for f in self.frames[sl]:  # the two step variants alternate frame by frame
             t = time.perf_counter()
             carry, out = self.step(self.params, carry, f)
             jax.block_until_ready((carry, out))
@@ -178,25 +198,241 @@ class Bench:
         }  # fmt: skip
 
 
-def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, progress=True) -> dict:
+def train_windows(n: int, W: int, fps: float = 30.0, seed: int = 0) -> dict:
+    """n consecutive W-frame windows of one synthetic sequence, in the sampler's batch layout
+    (``train.SAMPLER_KEYS`` as (n, W, ...), offsets (n, 24, 3), mask (n, W) all True)."""
+    import numpy as np
+
+    from imuhoi_jax import dataset, train
+
+    seq = dataset.make_sequence(seed, n * W / fps + 1.0, fps)
+    out = {}
+    for k in train.SAMPLER_KEYS:
+        v = np.asarray(getattr(seq, k))
+        out[k] = np.stack([v] * n) if k == "offsets" else np.stack([v[i * W : (i + 1) * W] for i in range(n)])
+    out["mask"] = np.ones((n, W), bool)
+    return out
+
+
+def _times(ts, frames):
+    """-> (best frames/s, median frames/s) of a list of seconds per call of ``frames`` frames."""
+    import numpy as np
+
+    return frames / min(ts), frames / float(np.median(ts))
+
+
+class TrainBench:
+    """The real joint (Stage II + III) training step of ``imuhoi train`` (no augmentation)."""
+
+    def __init__(self, cfg, params, batch):
+        import json
+        import time
+
+        import jax
+        import jax.numpy as jnp
+
+        from imuhoi_jax import train
+
+        tcfg = train.TrainConfig(augment={}, batch_size=batch["mask"].shape[0], window=batch["mask"].shape[1])
+        tx, step, _ = train._stage_fns(cfg, json.dumps(tcfg.to_dict(), sort_keys=True), "joint")
+        self.batch = jax.tree.map(jnp.asarray, batch)
+        self.state = {"params": params, "opt_state": tx.init(params), "step": jnp.array(0, jnp.int32),
+                      "rng": jax.random.key_data(jax.random.PRNGKey(0))}  # fmt: skip
+        t0 = time.perf_counter()
+        self.step = step.lower(self.state, self.batch).compile()
+        self.compile_s = time.perf_counter() - t0
+        self.frames = int(batch["mask"].size)
+        self.times = []
+        self.state, loss, _ = self.step(self.state, self.batch)  # warm-up
+        jax.block_until_ready(loss)
+
+    def time(self):
+        import time
+
+        import jax
+
+        t = time.perf_counter()
+        self.state, loss, _ = self.step(self.state, self.batch)
+        jax.block_until_ready((self.state, loss))
+        self.times.append(time.perf_counter() - t)
+
+    def result(self) -> dict:
+        best, med = _times(self.times, self.frames)
+        return {"train_frames_per_s": best, "train_frames_per_s_median": med, "train_compile_s": self.compile_s,
+                "train_steps": len(self.times)}  # fmt: skip
+
+
+def load_torch_twin():
+    """-> the ``experiments.torch_twin`` module (a source checkout's experiments/), or raise
+    RuntimeError with what is missing."""
+    import importlib.util
+    from pathlib import Path
+
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise RuntimeError("--compare-torch needs PyTorch: pip install torch (or the package's 'test' extra)") from None
+    path = Path(__file__).resolve().parents[2] / "experiments" / "torch_twin.py"
+    if not path.exists():
+        raise RuntimeError(f"--compare-torch needs experiments/torch_twin.py of a source checkout (not found at {path})")
+    spec = importlib.util.spec_from_file_location("imuhoi_torch_twin", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+class TorchBench:
+    """The PyTorch twin on the same weights and inputs as a ``Bench`` (offline, streaming, training)."""
+
+    def __init__(self, b: "Bench", train_batch=None):
+        import copy
+        import os
+        import time
+
+        import numpy as np
+        import torch
+
+        tw = self.tw = load_torch_twin()
+        self.T, self.batch_sizes = b.T, b.batch_sizes
+        self.twin = tw.TorchIMUHOI.from_params(b.params, b.cfg)
+        x1, i1 = tw.inputs_to_torch(b.x, b.init, batch=False)
+        self.offline = {B: ({k: v.expand(B, *v.shape[1:]).contiguous() for k, v in x1.items()},
+                            {k: v.expand(B, *v.shape[1:]).contiguous() for k, v in i1.items()}) for B in self.batch_sizes}  # fmt: skip
+        self.init = b.init
+        self.frames = [type(f)(**{k: torch.from_numpy(np.asarray(getattr(f, k))) for k in ("imu_acc", "imu_ori", "obj_acc", "obj_ori")})
+                       for f in b.frames]  # fmt: skip
+        # threads: the faster of 1 and all cores on a short offline probe (B = 8, T = 60)
+        xs, is_ = self.offline[self.batch_sizes[0]]
+        xp = {k: v[:, :60] for k, v in xs.items()}
+        self.probe = {}
+        for n in sorted({1, os.cpu_count() or 1}):
+            torch.set_num_threads(n)
+            ts = []
+            for _ in range(2):
+                t = time.perf_counter()
+                with torch.inference_mode():
+                    self.twin.forward_batch(xp, is_)
+                ts.append(time.perf_counter() - t)
+            self.probe[n] = min(ts)
+        self.threads = min(self.probe, key=self.probe.get)
+        torch.set_num_threads(self.threads)
+        self.offline_times = {B: [] for B in self.batch_sizes}
+        self.stream_times, self.train_times = [], []
+        self.train_step = None
+        if train_batch is not None:
+            self.train_twin = copy.deepcopy(self.twin)
+            self.train_step = tw.make_train_step(self.train_twin)
+            self.train_batch = {k: torch.from_numpy(np.asarray(v)) for k, v in train_batch.items()}
+            self.train_frames = int(train_batch["mask"].size)
+            self.train_step(self.train_batch)  # warm-up
+        for B in self.batch_sizes:  # warm-up
+            with torch.inference_mode():
+                self.twin.forward_batch(*self.offline[B])
+
+    def time_offline(self, B):
+        import time
+
+        import torch
+
+        t = time.perf_counter()
+        with torch.inference_mode():
+            self.twin.forward_batch(*self.offline[B])
+        self.offline_times[B].append(time.perf_counter() - t)
+
+    def time_stream_frames(self, sl):
+        import time
+
+        carry = self.twin.init_carry(self.init)
+        for f in self.frames[sl]:
+            t = time.perf_counter()
+            carry, out = self.twin.step(carry, f)
+            self.stream_times.append(time.perf_counter() - t)
+
+    def time_train(self):
+        import time
+
+        t = time.perf_counter()
+        self.train_step(self.train_batch)
+        self.train_times.append(time.perf_counter() - t)
+
+    def result(self) -> dict:
+        import numpy as np
+        import torch
+
+        off = {str(B): _times(v, self.T * B) for B, v in self.offline_times.items()}
+        st = np.array(self.stream_times) * 1e3
+        res = {
+            "offline_frames_per_s": {B: v[0] for B, v in off.items()},
+            "offline_frames_per_s_median": {B: v[1] for B, v in off.items()},
+            "stream_ms_per_frame": float(np.median(st)), "stream_ms_per_frame_p10": float(np.percentile(st, 10)),
+            "stream_frames": int(st.size), "threads": self.threads,
+            "thread_probe_s": {str(k): v for k, v in self.probe.items()}, "torch": torch.__version__,
+            "structure": "nn.LSTM over whole sequences (Stages I, II), Stage III the official per-frame loop, "
+                         "torch.inference_mode; streaming: every rnn one frame per call",
+        }  # fmt: skip
+        if self.train_times:
+            res["train_frames_per_s"], res["train_frames_per_s_median"] = _times(self.train_times, self.train_frames)
+        return res
+
+
+def ratios(jax_res: dict, torch_res: dict) -> dict:
+    """JAX over torch (> 1: JAX faster) for every figure both have; streaming as torch ms / JAX ms."""
+    out = {"offline_frames_per_s": {B: v / torch_res["offline_frames_per_s"][B]
+                                    for B, v in jax_res["offline_frames_per_s"].items()},
+           "stream_ms_per_frame": torch_res["stream_ms_per_frame"] / jax_res["stream_ms_per_frame"]}  # fmt: skip
+    if "train_frames_per_s" in jax_res and "train_frames_per_s" in torch_res:
+        out["train_frames_per_s"] = jax_res["train_frames_per_s"] / torch_res["train_frames_per_s"]
+    return out
+
+
+def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, progress=True,
+              compare_torch=False, train=False, train_batch=16, train_frames=120) -> dict:
     """Bench one config. -> dict with flop_per_frame, compile_s, offline_frames_per_s
-    {str(B): frames/s (best of ``repeats``)}, stream_ms_per_frame (median) and details."""
+    {str(B): frames/s (best of ``repeats``)}, stream_ms_per_frame (median) and details; with
+    ``train`` (or ``compare_torch``) train_frames_per_s; with ``compare_torch`` also "torch" and
+    "ratios". JAX and torch calls alternate round by round (each round: every batch size, a
+    1/``repeats`` share of the streaming frames, one training step), so load changes hit both."""
     import sys
 
     from tqdm import tqdm
 
-    bar = tqdm(total=2 + repeats, desc="bench (compile, offline repeats, stream)", file=sys.stderr, disable=not progress)
+    train = train or compare_torch
+    tw = load_torch_twin() if compare_torch else None  # fail before compiling anything
+    bar = tqdm(total=2 + repeats + bool(compare_torch), desc="bench (compile, repeats)", file=sys.stderr,
+               disable=not progress)  # fmt: skip
     load0 = _loadavg()
     b = Bench(cfg, batch_sizes, T, stream_frames)
+    batch = train_windows(train_batch, train_frames, cfg.fps) if train else None
+    tb = TrainBench(cfg, b.params, batch) if train else None
     bar.update(1)
-    for _ in range(repeats):
+    t = TorchBench(b, batch) if tw is not None else None
+    if t is not None:
+        bar.update(1)
+    per_round = -(-stream_frames // repeats)
+    loads = []
+    for r in range(repeats):
         for B in b.batch_sizes:
             b.time_offline(B)
+            if t is not None:
+                t.time_offline(B)
+        sl = slice(r * per_round, (r + 1) * per_round)
+        b.time_stream_frames(sl)
+        if t is not None:
+            t.time_stream_frames(sl)
+        if tb is not None:
+            tb.time()
+            if t is not None:
+                t.time_train()
+        loads.append(_loadavg())
         bar.update(1)
-    b.time_stream()
     bar.update(1)
     bar.close()
-    return {**b.result(), "load_avg_before": load0, "load_avg_after": _loadavg()}
+    res = {**b.result(), **(tb.result() if tb else {}), "load_avg_before": load0, "load_avg_during": loads,
+           "load_avg_after": _loadavg()}  # fmt: skip
+    if t is not None:
+        res["torch"] = {"flop_per_frame": res["flop_per_frame"], "compile_s": None, **t.result()}
+        res["ratios"] = ratios(res, res["torch"])
+    return res
 
 
 def main(args) -> int:
@@ -223,7 +459,13 @@ def main(args) -> int:
     except (OSError, ValueError) as e:
         print(f"imuhoi bench: error: {e}", file=sys.stderr)
         return 2
-    res = run_bench(cfg, args.batch_sizes, args.frames, args.repeats, args.stream_frames)
+    try:
+        res = run_bench(cfg, args.batch_sizes, args.frames, args.repeats, args.stream_frames,
+                        compare_torch=args.compare_torch, train=args.train, train_batch=args.train_batch,
+                        train_frames=args.train_frames)  # fmt: skip
+    except RuntimeError as e:
+        print(f"imuhoi bench: error: {e}", file=sys.stderr)
+        return 2
     print(f"model: {res['flop_per_frame'] / 1e6:.2f} MFLOP/frame ({res['flop_source']}; analytic "
           f"{res['flop_per_frame_analytic'] / 1e6:.2f}), first-call compile of run {res['compile_s']:.1f} s, "
           f"step {res['step_compile_s']:.1f} s")  # fmt: skip
@@ -232,6 +474,17 @@ def main(args) -> int:
     print(f"stream   B=  1: {res['stream_ms_per_frame']:.3f} ms/frame (model.make_step, median; p10 "
           f"{res['stream_ms_per_frame_p10']:.3f}); jit(step) with parameters as arguments: "
           f"{res['stream_ms_per_frame_params_as_args']:.3f}")
+    if "train_frames_per_s" in res:
+        print(f"train    {args.train_batch} x {args.train_frames}: {res['train_frames_per_s']:10.0f} frames/s "
+              f"(joint Stage II+III step, best of {res['train_steps']}; compile {res['train_compile_s']:.1f} s)")
+    if "torch" in res:
+        tr, ra = res["torch"], res["ratios"]
+        print(f"torch {tr['torch']} ({tr['threads']} thread(s)); ratio = JAX / torch (> 1: JAX faster)")
+        for B, v in tr["offline_frames_per_s"].items():
+            print(f"torch offline B={B:>3}: {v:10.0f} frames/s   ratio {ra['offline_frames_per_s'][B]:.2f}x")
+        print(f"torch stream  B=  1: {tr['stream_ms_per_frame']:.3f} ms/frame   ratio {ra['stream_ms_per_frame']:.2f}x")
+        if "train_frames_per_s" in ra:
+            print(f"torch train        : {tr['train_frames_per_s']:10.0f} frames/s   ratio {ra['train_frames_per_s']:.2f}x")
     print(f"load average before/after: {res['load_avg_before']} / {res['load_avg_after']} on {res['cpu_count']} cores "
           "(a shared machine: other jobs slow these numbers down)")  # fmt: skip
     if args.json:
