@@ -206,7 +206,7 @@ def state_dict_from_params(params) -> dict:
 
 
 def _f(a):
-    return torch.as_tensor(np.asarray(a, np.float32))
+    return torch.from_numpy(np.array(a, np.float32))
 
 
 # ------------------------------------------------------------------------------ the model

@@ -9,6 +9,7 @@
     carry = init_carry(params, cfg, init)                  # streaming: same numbers as run
     carry, o = jax.jit(step, static_argnums=1)(params, cfg, carry, frame)   # frame: inputs.Frame
     f = make_step(params, cfg); carry, o = f(carry, frame)  # deployment: params baked in, 2-3x faster
+    f = jit_run(cfg); out = f(params, xb, ib)               # batched run with the tuned XLA options
 
 ``run`` unrolls a whole sequence (each rnn with ``nn.rnn_scan``, the object fusion as one
 ``lax.scan`` carrying p̂_O(t-1)); ``jax.vmap(run, in_axes=(None, None, 0, 0))`` runs a batch of
@@ -49,6 +50,20 @@ from .inputs import (  # noqa: F401  (re-exported)
 )
 
 HEADS = stage3.HEADS
+
+# XLA:CPU options for the model's programs (``compiler_options``; measured, experiments/results/
+# bench_model.md): dots through the YNNPACK library (faster recurrent matmuls) and the fast-compile
+# pass preset (shorter first compile, same speed). Outputs move by < 1e-6.
+XLA_CPU_OPTIONS = {
+    "xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_DOT",
+    "xla_cpu_opt_preset": "CPU_OPT_PRESET_FAST_COMPILE",
+}
+
+
+def compiler_options() -> dict:
+    """``XLA_CPU_OPTIONS`` when JAX runs on the CPU, none elsewhere; pass to ``jax.jit(...,
+    compiler_options=...)`` or ``.lower(...).compile(compiler_options=...)``."""
+    return dict(XLA_CPU_OPTIONS) if jax.default_backend() == "cpu" else {}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -440,4 +455,12 @@ def make_step(params, cfg: ModelConfig):
     into the executable, which cut the streaming latency 2-3x on 2 CPU cores (see docs/model.md).
     New parameter values need a new ``make_step`` (and a compilation).
     """
-    return jax.jit(lambda carry, frame: step(params, cfg, carry, frame))
+    return jax.jit(lambda carry, frame: step(params, cfg, carry, frame), compiler_options=compiler_options())
+
+
+def jit_run(cfg: ModelConfig, batched: bool = True):
+    """``jax.jit`` of ``run`` (``batched``: vmapped over a leading batch axis of inputs and init)
+    with ``compiler_options()``: ``f(params, inputs, init) -> Outputs``, the same numbers as
+    ``run`` to < 1e-6."""
+    f = lambda p, x, i: run(p, cfg, x, i)  # noqa: E731
+    return jax.jit(jax.vmap(f, in_axes=(None, 0, 0)) if batched else f, compiler_options=compiler_options())

@@ -40,6 +40,8 @@ def add_arguments(p):
     p.add_argument("--fuse-heads", type=int, choices=(0, 1), help="override cfg.fuse_heads (streaming step)")
     p.add_argument("--fuse-heads-offline", type=int, choices=(0, 1), help="override cfg.fuse_heads_offline (run)")
     p.add_argument("--unroll", type=int, help="override cfg.unroll (lax.scan unroll of the LSTM layers)")
+    p.add_argument("--xla-options", type=int, choices=(0, 1), default=1,
+                   help="compile with model.compiler_options() (1, default) or XLA's defaults (0)")
     p.add_argument("--compare-torch", action="store_true",
                    help="also time the PyTorch twin (experiments/torch_twin.py), interleaved; needs torch")
     p.add_argument("--train", action="store_true", help="also time the joint training step (implied by --compare-torch)")
@@ -91,7 +93,7 @@ class Bench:
     """Compiled offline and streaming functions of one config, timed on demand (so that several
     configs can be timed interleaved on a shared machine)."""
 
-    def __init__(self, cfg, batch_sizes=(1, 8, 64), T=300, stream_frames=300):
+    def __init__(self, cfg, batch_sizes=(1, 8, 64), T=300, stream_frames=300, xla_options=True):
         import time
 
         import jax
@@ -100,19 +102,20 @@ class Bench:
         from imuhoi_jax import inputs, model
 
         self.cfg, self.T, self.batch_sizes = cfg, T, tuple(batch_sizes)
+        self.xla_options = opts = model.compiler_options() if xla_options else {}
         self.params = params = model.init_params(jax.random.PRNGKey(0), cfg)
         seq = random_sequence(T)
         init = inputs.init_from_ground_truth(seq)
         x = inputs.prepare_inputs(seq, cfg, init)
         self.x, self.init = x, init
         t0 = time.perf_counter()
-        jax.jit(lambda p, x, i: model.run(p, cfg, x, i)).lower(params, x, init).compile()
+        jax.jit(lambda p, x, i: model.run(p, cfg, x, i)).lower(params, x, init).compile(compiler_options=opts)
         self.compile_s = time.perf_counter() - t0
         self.offline = {}
         for B in self.batch_sizes:
             xb, ib = inputs.stack_trees([x] * B), inputs.stack_trees([init] * B)
             f = jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))
-            c = f.lower(params, xb, ib).compile()
+            c = f.lower(params, xb, ib).compile(compiler_options=opts)
             jax.block_until_ready(c(params, xb, ib))  # warm-up
             self.offline[B] = (c, xb, ib)
         jstep = jax.jit(lambda p, c, fr: model.step(p, cfg, c, fr))
@@ -120,10 +123,11 @@ class Bench:
         frames = jax.tree.map(np.asarray, inputs.frames_from_arrays(seq))
         self.frames = [jax.tree.map(lambda a: a[t % T], frames) for t in range(stream_frames)]
         t0 = time.perf_counter()
-        self.step = jstep.lower(params, self.carry0, self.frames[0]).compile()
+        self.step = jstep.lower(params, self.carry0, self.frames[0]).compile(compiler_options=opts)
         self.step_compile_s = time.perf_counter() - t0
         t0 = time.perf_counter()  # model.make_step: the parameters as compile-time constants
-        self.step_const = model.make_step(params, cfg).lower(self.carry0, self.frames[0]).compile()
+        const = jax.jit(lambda c, f: model.step(params, cfg, c, f))  # = model.make_step, options below
+        self.step_const = const.lower(self.carry0, self.frames[0]).compile(compiler_options=opts)
         self.step_const_compile_s = time.perf_counter() - t0
         cost = self.step.cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
@@ -190,7 +194,7 @@ class Bench:
             "stream_frames": int(st.size), "step_compile_s": self.step_const_compile_s,
             "step_params_as_args_compile_s": self.step_compile_s, "T": self.T,
             "config": self.cfg.to_dict(), "jax": jax.__version__, "device": str(jax.devices()[0]),
-            "cpu_count": os.cpu_count(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "cpu_count": os.cpu_count(), "xla_flags": os.environ.get("XLA_FLAGS", ""), "xla_options": self.xla_options,
             "timing": "offline: best of the repeats (B * T frames per call); stream: median per frame, each "
                       "frame waits for its outputs; stream_ms_per_frame = model.make_step (parameters as "
                       "compile-time constants, what `imuhoi infer --stream` runs), *_params_as_args = "
@@ -386,7 +390,7 @@ def ratios(jax_res: dict, torch_res: dict) -> dict:
 
 
 def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, progress=True,
-              compare_torch=False, train=False, train_batch=16, train_frames=120) -> dict:
+              compare_torch=False, train=False, train_batch=16, train_frames=120, xla_options=True) -> dict:
     """Bench one config. -> dict with flop_per_frame, compile_s, offline_frames_per_s
     {str(B): frames/s (best of ``repeats``)}, stream_ms_per_frame (median) and details; with
     ``train`` (or ``compare_torch``) train_frames_per_s; with ``compare_torch`` also "torch" and
@@ -401,7 +405,7 @@ def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, 
     bar = tqdm(total=2 + repeats + bool(compare_torch), desc="bench (compile, repeats)", file=sys.stderr,
                disable=not progress)  # fmt: skip
     load0 = _loadavg()
-    b = Bench(cfg, batch_sizes, T, stream_frames)
+    b = Bench(cfg, batch_sizes, T, stream_frames, xla_options)
     batch = train_windows(train_batch, train_frames, cfg.fps) if train else None
     tb = TrainBench(cfg, b.params, batch) if train else None
     bar.update(1)
@@ -462,7 +466,7 @@ def main(args) -> int:
     try:
         res = run_bench(cfg, args.batch_sizes, args.frames, args.repeats, args.stream_frames,
                         compare_torch=args.compare_torch, train=args.train, train_batch=args.train_batch,
-                        train_frames=args.train_frames)  # fmt: skip
+                        train_frames=args.train_frames, xla_options=bool(args.xla_options))  # fmt: skip
     except RuntimeError as e:
         print(f"imuhoi bench: error: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,167 @@
+"""The PyTorch twin (experiments/torch_twin.py) against model.run / the trainer, and the faster
+JAX paths against the reference ones. Skips the torch parts cleanly when torch is missing."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from imuhoi_jax import dataset, inputs, load_weights, model, nn, train
+
+ROOT = Path(__file__).resolve().parents[1]
+WEIGHTS = ROOT / "weights" / "imuhoi-synth-v1"
+ATOL, RTOL = 1e-4, 1e-4  # twin vs JAX: float32 rounding of two libraries (issue 13: 1e-4)
+TINY = dict(hand_vel_hidden=8, obj_vel_hidden=8, contact_hidden=8, global_hidden=8, poser_hidden=16, foot_hidden=8,
+            trunk_hidden=8, fk_hidden=8, gate_hidden=8)  # fmt: skip  (layer counts as default: 2 where the model has 2)
+
+
+@pytest.fixture(scope="module")
+def tw():
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)  # 2 OpenMP threads on 2 busy cores were 14x slower here
+    sys.path.insert(0, str(ROOT))
+    from experiments import torch_twin
+
+    return torch_twin
+
+
+@pytest.fixture(scope="module")
+def shipped_run():
+    """The shipped weights on a real (synthetic) 2.5 s sequence: (params, cfg, seq, x, init, model.run outputs)."""
+    params, cfg = load_weights(WEIGHTS)
+    seq = dataset.make_sequence(3, 2.5)
+    init = inputs.init_from_ground_truth(seq)
+    x = inputs.prepare_inputs(seq, cfg, init)
+    ref = jax.jit(model.run, static_argnums=1)(params, cfg, x, init).to_numpy()
+    return params, cfg, seq, x, init, ref
+
+
+def _close(got: dict, ref: dict, t=None):
+    checked = 0
+    for k, v in got.items():
+        if k not in ref:
+            continue
+        r = ref[k] if t is None else ref[k][t]
+        np.testing.assert_allclose(np.asarray(v).reshape(r.shape), r, atol=ATOL, rtol=RTOL, err_msg=k)
+        checked += 1
+    assert checked >= 25  # every output of Outputs the twin produces
+
+
+def test_state_dict_converter_covers_the_pytree(tw):
+    import torch
+
+    params = model.init_params(jax.random.PRNGKey(1), model.ModelConfig(**TINY))
+    sd = tw.state_dict_from_params(params)
+    n_leaves = len(jax.tree.leaves(params))
+    assert len(sd) == n_leaves
+    twin = tw.TorchIMUHOI.from_params(params, model.ModelConfig(**TINY))  # strict load: names and shapes match
+    assert set(twin.state_dict()) == set(sd)
+    # one LSTM against our functional LSTM: torch's gate order and weight layout are ours
+    p = params["stage2"]["legs_pose"]
+    xs = np.random.default_rng(0).normal(size=(7, 3, 16)).astype(np.float32)
+    want, _ = nn.lstm_scan(p["lstm"], jnp.asarray(xs), nn.lstm_zero_state(p["lstm"], (3,)))
+    with torch.inference_mode():
+        got, _ = twin.stage2.legs_pose.lstm(torch.from_numpy(xs))
+    np.testing.assert_allclose(got.numpy(), np.asarray(want), atol=1e-6)
+
+
+def test_twin_offline_equals_run_on_shipped_weights(tw, shipped_run):
+    params, cfg, seq, x, init, ref = shipped_run
+    twin = tw.TorchIMUHOI.from_params(params, cfg)
+    _close(twin.run(x, init), ref)
+
+
+def test_twin_per_frame_equals_run_on_shipped_weights(tw, shipped_run):
+    import torch
+
+    params, cfg, seq, x, init, ref = shipped_run
+    twin = tw.TorchIMUHOI.from_params(params, cfg)
+    frames = inputs.frames_from_arrays(seq)
+    carry = twin.init_carry(init)
+    for t in range(x.n_frames):
+        f = inputs.Frame(**{k: torch.from_numpy(np.asarray(getattr(frames, k)[t])) for k in ("imu_acc", "imu_ori", "obj_acc", "obj_ori")})
+        carry, out = twin.step(carry, f)
+        _close(out, ref, t)
+
+
+def test_twin_joint_loss_equals_the_trainer(tw):
+    """torch_twin.joint_loss is train.stage_losses(stage="joint") (no augmentation) in torch."""
+    import torch
+
+    from imuhoi_jax.commands.bench import train_windows
+
+    cfg = model.ModelConfig(**TINY)
+    params = model.init_params(jax.random.PRNGKey(2), cfg)
+    batch = train_windows(2, 40)
+    tcfg = train.TrainConfig(augment={})
+    want = jax.jit(lambda p, b: train.stage_losses(p, cfg, tcfg, "joint", b, None)[0])(params, batch)
+    twin = tw.TorchIMUHOI.from_params(params, cfg)
+    tb = {k: torch.from_numpy(np.asarray(v)) for k, v in batch.items()}
+    with torch.no_grad():
+        got = tw.joint_loss(twin, tb, tcfg.weights)
+    np.testing.assert_allclose(float(got), float(want), rtol=1e-4)
+    step = tw.make_train_step(twin)
+    l0 = float(step(tb))
+    for _ in range(3):
+        l1 = float(step(tb))
+    assert np.isfinite(l1) and l1 < l0  # the optimiser moves Stage II / III downhill on this batch
+    assert all(not p.requires_grad for p in twin.stage1.parameters())
+
+
+def test_bench_compare_torch_message_without_torch(monkeypatch, capsys):
+    """`imuhoi bench --compare-torch` without torch: one line, exit 2, before any compilation."""
+    import builtins
+
+    from imuhoi_jax import cli
+
+    real = builtins.__import__
+
+    def no_torch(name, *a, **k):
+        if name == "torch" or name.startswith("torch."):
+            raise ImportError("No module named 'torch'")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_torch)
+    assert cli.main(["bench", "--compare-torch"]) == 2
+    cap = capsys.readouterr()
+    err = cap.err.strip().splitlines()
+    assert len(err) == 1 and "needs PyTorch" in err[0] and cap.out == ""
+
+
+# ------------------------------------------------------------------------------ faster JAX paths
+@pytest.fixture(scope="module")
+def tiny():
+    cfg = model.ModelConfig(**TINY)
+    params = model.init_params(jax.random.PRNGKey(3), cfg)
+    seqs = [dataset.make_sequence(s, 1.5) for s in (4, 5)]
+    T = min(s.imu_acc.shape[0] for s in seqs)
+    inits = [inputs.init_from_ground_truth(s) for s in seqs]
+    xs = [jax.tree.map(lambda a: a[:T], inputs.prepare_inputs(s, cfg, i)) for s, i in zip(seqs, inits)]
+    return cfg, params, seqs[0], inputs.stack_trees(xs), inputs.stack_trees(inits), T
+
+
+def test_jit_run_with_xla_options_equals_plain_jit(tiny):
+    cfg, params, _, xb, ib, _ = tiny
+    assert model.compiler_options() == model.XLA_CPU_OPTIONS  # the tests run on the CPU
+    fast = model.jit_run(cfg)(params, xb, ib).to_numpy()
+    ref = jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
+    for k in ref:
+        np.testing.assert_allclose(fast[k], ref[k], atol=1e-5, rtol=1e-5, err_msg=k)
+
+
+def test_make_step_with_xla_options_equals_run(tiny):
+    cfg, params, seq, xb, ib, T = tiny
+    init = jax.tree.map(lambda a: a[0], ib)
+    ref = model.jit_run(cfg, batched=False)(params, jax.tree.map(lambda a: a[0], xb), init).to_numpy()
+    f = model.make_step(params, cfg)
+    carry = model.init_carry(params, cfg, init)
+    frames = inputs.frames_from_arrays(seq)
+    for t in range(T):
+        carry, o = f(carry, jax.tree.map(lambda a: a[t], frames))
+        for k in ("obj_pos", "root", "pose", "contact_prob", "gate_weights"):
+            np.testing.assert_allclose(np.asarray(getattr(o, k)), ref[k][t], atol=1e-5, rtol=1e-5, err_msg=f"{k} t={t}")
