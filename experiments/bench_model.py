@@ -1,6 +1,6 @@
 """Throughput of the IMU-HOI model under the performance switches (a benchmark, not a test).
 
-    .venv/bin/python experiments/bench_model.py [--out experiments/results/bench_model] [--quick] [--flags]
+    .venv/bin/python experiments/bench_model.py [--out experiments/results/bench_variants] [--quick] [--flags]
     .venv/bin/python experiments/bench_model.py --profile [--out experiments/results/bench_profile]
 
 Variants (same numbers, different XLA programs; default model sizes, random weights, T = 300):
@@ -22,8 +22,8 @@ Every variant hoists each LSTM layer's input projection out of its scan (``nn.ls
 The machine is shared (2 cores, other jobs running): the config variants are compiled in one
 process and timed *interleaved* (round-robin, best of the rounds), so load changes hit them alike;
 the XLA_FLAGS variants need their own process (flags are read when jax starts) and time the
-"fused" config there. Writes <out>.json and <out>.md. Targets (issue 4): offline >= 14k frames/s
-at B = 64, streaming step <= 0.3 ms at B = 1.
+"fused" config there (without the XLA options). Writes <out>.json and <out>.md. The side-by-side
+comparison with PyTorch is `imuhoi bench --compare-torch` (summary: experiments/results/bench_model.md).
 """
 
 from __future__ import annotations
@@ -173,7 +173,7 @@ def profile(out_stem: str) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--out", default="experiments/results/bench_model")
+    ap.add_argument("--out", default="experiments/results/bench_variants")
     ap.add_argument("--rounds", type=int, default=4)
     ap.add_argument("--quick", action="store_true", help="B = 1, 64 only, 2 rounds, 60 stream frames")
     ap.add_argument("--flags", action="store_true", help="also the XLA_FLAGS variants (own processes)")

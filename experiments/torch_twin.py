@@ -376,11 +376,11 @@ class TorchIMUHOI(nn.Module):
         return out, new, p
 
     # -------------------------------------------------------------------- offline
-    def forward_batch(self, xb: dict, ib: dict) -> dict:
-        """xb: Inputs fields as (B, T, ...) tensors, ib: InitState fields (B, ...). -> outputs (B, T, ...)."""
-        x = {k: v.transpose(0, 1) for k, v in xb.items()}  # time-major
+    def forward_time_major(self, x: dict, ib: dict, stage1_grad: bool = True):
+        """x: Inputs fields (T, B, ...), ib: InitState fields (B, ...). -> (s1, s2, s3, root), time-major."""
         st = self.initial_states(ib)
-        s1, _, _ = self._stage1(x, st["stage1"])
+        with torch.set_grad_enabled(stage1_grad and torch.is_grad_enabled()):
+            s1, _, _ = self._stage1(x, st["stage1"])
         pose_out, _ = self._stage2_pose(x, ib["offsets"][None], st["stage2"])
         jr = pose_out["joints_rel"]
         tr, _ = self._stage2_translation(x, pose_out, torch.cat([jr[:1], jr[:-1]]), st["stage2"])
@@ -394,8 +394,13 @@ class TorchIMUHOI(nn.Module):
             frames.append(o)
         s3 = {k: torch.cat([f[k] for f in frames]) for k in frames[0]}
         s3["obj_pos_imu_only"] = ib["obj_pos"][None] + torch.cumsum(s1["obj_vel"] / self.cfg.fps, 0)
-        out = {**s1, **{k: v for k, v in pose_out.items() if k != "context"}, **tr, **s3, "root": root,
-               "joints": jr + root[..., None, :]}  # fmt: skip
+        return s1, {**pose_out, **tr}, s3, root
+
+    def forward_batch(self, xb: dict, ib: dict) -> dict:
+        """xb: Inputs fields as (B, T, ...) tensors, ib: InitState fields (B, ...). -> outputs (B, T, ...)."""
+        s1, s2, s3, root = self.forward_time_major({k: v.transpose(0, 1) for k, v in xb.items()}, ib)
+        out = {**s1, **{k: v for k, v in s2.items() if k != "context"}, **s3, "root": root,
+               "joints": s2["joints_rel"] + root[..., None, :]}  # fmt: skip
         return {k: v.transpose(0, 1) for k, v in out.items()}
 
     def run(self, x, init) -> dict:
@@ -506,23 +511,9 @@ def joint_loss(twin, batch, weights) -> torch.Tensor:
     gradients (frozen), as in the JAX trainer."""
     fps = twin.cfg.fps
     xb, ib = window_inputs(twin.cfg, batch)
-    x = {k: v.transpose(0, 1) for k, v in xb.items()}
-    st = twin.initial_states(ib)
-    with torch.no_grad():
-        s1, _, _ = twin._stage1(x, st["stage1"])
-    pose_out, _ = twin._stage2_pose(x, ib["offsets"][None], st["stage2"])
-    jr = pose_out["joints_rel"]
-    tr, _ = twin._stage2_translation(x, pose_out, torch.cat([jr[:1], jr[:-1]]), st["stage2"])
-    root = twin._integrate_root(ib["root"][None], tr["root_vel"], jr)
-    ins, g_in, wrist_world = twin._stage3_inputs(x, s1, jr, root)
-    st3, p_prev, frames = st["stage3"], ib["obj_pos"], []
-    for t in range(jr.shape[0]):
-        o, st3, p_prev = twin._stage3_frame([i[t : t + 1] for i in ins], g_in[t : t + 1], wrist_world[t : t + 1],
-                                            x["obj_ori"][t : t + 1], s1["contact_prior"][t : t + 1], st3, p_prev,
-                                            s1["obj_vel"][t : t + 1])  # fmt: skip
-        frames.append(o)
-    s3 = {k: torch.cat([f[k] for f in frames]).transpose(0, 1) for k in frames[0]}
-    s2 = {k: v.transpose(0, 1) for k, v in {**pose_out, **tr}.items()}
+    s1, s2, s3, root = twin.forward_time_major({k: v.transpose(0, 1) for k, v in xb.items()}, ib, stage1_grad=False)
+    s3 = {k: v.transpose(0, 1) for k, v in s3.items()}
+    s2 = {k: v.transpose(0, 1) for k, v in s2.items()}
     root = root.transpose(0, 1)
     mask = batch["mask"]
     vmask = mask.clone()

@@ -84,7 +84,7 @@ def test_twin_per_frame_equals_run_on_shipped_weights(tw, shipped_run):
     frames = inputs.frames_from_arrays(seq)
     carry = twin.init_carry(init)
     for t in range(x.n_frames):
-        f = inputs.Frame(**{k: torch.from_numpy(np.asarray(getattr(frames, k)[t])) for k in ("imu_acc", "imu_ori", "obj_acc", "obj_ori")})
+        f = inputs.Frame(**{k: torch.from_numpy(np.array(getattr(frames, k)[t])) for k in ("imu_acc", "imu_ori", "obj_acc", "obj_ori")})
         carry, out = twin.step(carry, f)
         _close(out, ref, t)
 
@@ -95,7 +95,8 @@ def test_twin_joint_loss_equals_the_trainer(tw):
 
     from imuhoi_jax.commands.bench import train_windows
 
-    cfg = model.ModelConfig(**TINY)
+    one_layer = dict(hand_vel_layers=1, obj_vel_layers=1, poser_layers=1, foot_layers=1, trunk_layers=1, fk_layers=1)
+    cfg = model.ModelConfig(**TINY, **one_layer)  # the smallest program: this test compiles the trainer's loss
     params = model.init_params(jax.random.PRNGKey(2), cfg)
     batch = train_windows(2, 40)
     tcfg = train.TrainConfig(augment={})

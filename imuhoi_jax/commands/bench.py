@@ -27,7 +27,7 @@ The machine is shared (2 cores here): the load average before, during and after 
 """
 
 HELP = "offline frames/s and streaming ms/frame of the model (random weights), --json to save"
-EXAMPLE = "imuhoi bench --json bench.json"
+EXAMPLE = "imuhoi bench --compare-torch --json bench.json"
 
 
 def add_arguments(p):
@@ -303,7 +303,7 @@ class TorchBench:
         self.offline = {B: ({k: v.expand(B, *v.shape[1:]).contiguous() for k, v in x1.items()},
                             {k: v.expand(B, *v.shape[1:]).contiguous() for k, v in i1.items()}) for B in self.batch_sizes}  # fmt: skip
         self.init = b.init
-        self.frames = [type(f)(**{k: torch.from_numpy(np.asarray(getattr(f, k))) for k in ("imu_acc", "imu_ori", "obj_acc", "obj_ori")})
+        self.frames = [type(f)(**{k: torch.from_numpy(np.array(getattr(f, k))) for k in ("imu_acc", "imu_ori", "obj_acc", "obj_ori")})
                        for f in b.frames]  # fmt: skip
         # threads: the faster of 1 and all cores on a short offline probe (B = 8, T = 60)
         xs, is_ = self.offline[self.batch_sizes[0]]
