@@ -78,8 +78,10 @@ def save_weights(directory, params, config: dict, extra_files: dict | None = Non
     d.mkdir(parents=True, exist_ok=True)
     params = jax.tree.map(np.asarray, params)
     ckptr = ocp.StandardCheckpointer()
-    ckptr.save(d / "params", params, force=True)
+    ckptr.save(d / "params", params, force=True)  # in a multi-process run: every process, orbax coordinates
     ckptr.wait_until_finished()
+    if jax.process_index() != 0:  # the JSON files: process 0 alone
+        return
     write_json_atomic(d / "params.sha256.json", tree_checksums(params))
     write_json_atomic(d / "config.json", config)
     for name, obj in (extra_files or {}).items():

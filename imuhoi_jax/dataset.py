@@ -5,14 +5,21 @@
 - ``build_dataset``: a folder of schema-1 files ``<split>_<idx:04d>.npz`` plus ``manifest.json``;
   every sequence's seeds come from ``np.random.SeedSequence(seed, spawn_key=(split_id, idx))``, so
   a set built with fewer sequences is a prefix of a bigger one with the same seed.
+- ``load_split``: the sequences of one split, in memory, or (``lazy=True``) as ``SequenceFile``
+  handles read on demand through a bounded ``SequenceCache``, for datasets larger than memory.
 - ``WindowSampler``: deterministic, resumable training batches of fixed 120-frame windows cut
-  from random 5-10 s crops of the sequences of one split (cut after the split: no leakage).
+  from random 5-10 s crops of the sequences of one split (cut after the split: no leakage);
+  ``Prefetcher`` makes its batches ahead in a background thread.
 """
 
 from __future__ import annotations
 
+import collections
+import queue
 import re
+import threading
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -158,13 +165,129 @@ def build_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: int, s
     return manifest
 
 
-def load_split(dataset_dir, split: str, allow_nan: bool = False) -> list[Sequence]:
-    """The sequences of one split, in manifest order. -> list[Sequence]."""
+def load_split(dataset_dir, split: str, allow_nan: bool = False, lazy: bool = False,
+               cache_mb: float = 256.0) -> list:
+    """The sequences of one split, in manifest order.
+
+    lazy=False: -> list[Sequence], every file read and validated now. lazy=True: -> list of
+    ``SequenceFile`` sharing one ``SequenceCache`` of ``cache_mb`` MB: only the archives' headers
+    are read now (frame counts, fps, which keys, shapes: a bad header is an error naming the file
+    and key now), the arrays when a window needs them (validated then, as by ``load_sequence``),
+    so memory stays bounded by the cache whatever the dataset's size.
+    """
     m = data.load_manifest(dataset_dir)
     if split not in m["splits"]:
         raise ValueError(f"{Path(dataset_dir) / data.MANIFEST}: no split '{split}' "
                          f"(splits: {sorted(m['splits'])})")
-    return [data.load_sequence(Path(dataset_dir) / f"{n}.npz", allow_nan=allow_nan) for n in m["splits"][split]]
+    paths = [Path(dataset_dir) / f"{n}.npz" for n in m["splits"][split]]
+    if not lazy:
+        return [data.load_sequence(p, allow_nan=allow_nan) for p in paths]
+    cache = SequenceCache(cache_mb, allow_nan=allow_nan)
+    return [SequenceFile(p, cache) for p in paths]
+
+
+def _npz_headers(path) -> dict:
+    """{key: (shape, dtype)} of every ``.npy`` member of an ``.npz`` archive, from the headers only."""
+    out = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for name in zf.namelist():
+                if not name.endswith(".npy"):
+                    continue
+                with zf.open(name) as f:
+                    version = np.lib.format.read_magic(f)
+                    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                    shape, _, dtype = read(f)
+                out[name[:-4]] = (tuple(shape), dtype)
+    except (zipfile.BadZipFile, ValueError, OSError) as e:
+        raise ValueError(f"{path}: not a readable .npz file ({e})") from None
+    return out
+
+
+class SequenceCache:
+    """Least-recently-used cache of validated sequences read from files, bounded in bytes.
+
+    get(path) -> Sequence (``data.load_sequence``; the newest entry is kept even when it alone is
+    larger than the bound). Thread-safe (the ``Prefetcher`` thread and the main thread share it).
+    """
+
+    def __init__(self, max_mb: float = 256.0, allow_nan: bool = False):
+        if not max_mb > 0:
+            raise ValueError(f"SequenceCache: max_mb is {max_mb}, expected > 0")
+        self.max_bytes, self.allow_nan = int(max_mb * 2**20), bool(allow_nan)
+        self._items: collections.OrderedDict = collections.OrderedDict()
+        self._bytes, self._lock = 0, threading.Lock()
+        self.hits = self.misses = 0
+
+    def get(self, path) -> Sequence:
+        key = str(path)
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                self.hits += 1
+                return self._items[key][0]
+        seq = data.load_sequence(path, allow_nan=self.allow_nan)  # outside the lock: reads overlap
+        size = sum(a.nbytes for a in seq.arrays().values())
+        with self._lock:
+            self.misses += 1
+            if key not in self._items:
+                self._items[key] = (seq, size)
+                self._bytes += size
+            while self._bytes > self.max_bytes and len(self._items) > 1:
+                _, (_, n) = self._items.popitem(last=False)
+                self._bytes -= n
+        return seq
+
+    @property
+    def nbytes(self) -> int:
+        return self._bytes
+
+
+class SequenceFile:
+    """A schema-1 file read on demand (``load_split(..., lazy=True)``).
+
+    Known without reading the arrays: ``path``, ``name``, ``fps``, ``n_frames`` (T) and ``keys`` (the
+    array keys present), from the archive's ``.npy`` headers, whose shapes are checked against the
+    schema here (an error names the file and the key). ``load()`` -> the validated ``Sequence``
+    through the shared cache.
+    """
+
+    def __init__(self, path, cache: SequenceCache):
+        self.path, self._cache = Path(path), cache
+        if not self.path.exists():
+            raise FileNotFoundError(f"{self.path}: no such sequence file")
+        heads = _npz_headers(self.path)
+        missing = [k for k in ("schema", "fps", *data.REQUIRED_KEYS) if k not in heads]
+        if missing:
+            raise ValueError(f"{self.path}: missing required key '{missing[0]}'")
+        T = None
+        for k, (template, _) in ARRAY_KEYS.items():
+            if k not in heads:
+                continue
+            shape = heads[k][0]
+            if len(shape) != len(template) or any(t != "T" and t != d for t, d in zip(template, shape)):
+                raise ValueError(f"{self.path}: key '{k}' has shape {shape}, expected {data._fmt_shape(template, None)}")
+            if template[0] == "T":
+                if T is not None and shape[0] != T:
+                    raise ValueError(f"{self.path}: key '{k}' has {shape[0]} frames, expected T = {T} as in imu_acc")
+                T = shape[0]
+        self.keys = frozenset(k for k in ARRAY_KEYS if k in heads)
+        self.n_frames = int(T)
+        with np.load(self.path, allow_pickle=False) as z:
+            self.fps = float(z["fps"])
+            self.name = str(z["name"]) if "name" in z.files else self.path.stem
+
+    def load(self) -> Sequence:
+        return self._cache.get(self.path)
+
+    def __repr__(self):
+        return f"SequenceFile({str(self.path)!r}, n_frames={self.n_frames})"
+
+
+def _present_keys(s) -> frozenset:
+    if isinstance(s, SequenceFile):
+        return s.keys
+    return frozenset(k for k in ARRAY_KEYS if getattr(s, k) is not None)
 
 
 # ----------------------------------------------------------------------------------- sampler
@@ -183,10 +306,15 @@ class WindowSampler:
     keys) or (B, ...) (``offsets``, ``obj_ref_offset``), ``mask`` (B, window) bool (False on padding),
     ``seq_index`` (B,) int32 and ``start`` (B,) int32 (source sequence and first frame).
     State = (epoch, position): ``state_dict()`` / ``load_state_dict()`` resume exactly.
+
+    sequences: ``Sequence`` objects or ``SequenceFile`` handles (read on demand; same batches).
+    rows: (lo, hi) to gather only rows lo:hi of every batch (B = hi - lo): one process's share of
+    a global batch in multi-host training; the plan (and the state) is that of the whole batch.
     """
 
-    def __init__(self, sequences: list[Sequence], batch_size: int, window: int = 120, seed: int = 0,
-                 crop_s=(5.0, 10.0), keys=None, min_valid: int = 60, shuffle: bool = True):
+    def __init__(self, sequences: list, batch_size: int, window: int = 120, seed: int = 0,
+                 crop_s=(5.0, 10.0), keys=None, min_valid: int = 60, shuffle: bool = True,
+                 rows: tuple[int, int] | None = None):
         if not sequences:
             raise ValueError("WindowSampler: no sequences")
         fps = {float(s.fps) for s in sequences}
@@ -199,13 +327,13 @@ class WindowSampler:
         lo, hi = (int(round(c * self.fps)) for c in crop_s)
         if not 1 <= lo <= hi:
             raise ValueError(f"WindowSampler: crop_s {crop_s} gives {lo}-{hi} frames, expected 1 <= lo <= hi")
-        present = [k for k in ARRAY_KEYS if all(getattr(s, k) is not None for s in sequences)]
+        present = [_present_keys(s) for s in sequences]
         if keys is None:
-            keys = present
+            keys = [k for k in ARRAY_KEYS if all(k in p for p in present)]
         for k in keys:
             if k not in ARRAY_KEYS:
                 raise ValueError(f"WindowSampler: unknown key '{k}'")
-            missing = [s.name or str(i) for i, s in enumerate(sequences) if getattr(s, k) is None]
+            missing = [s.name or str(i) for i, (s, p) in enumerate(zip(sequences, present)) if k not in p]
             if missing:
                 raise ValueError(f"WindowSampler: key '{k}' is missing in sequences {missing[:5]}")
         self.sequences = list(sequences)
@@ -213,6 +341,10 @@ class WindowSampler:
         self.batch_size, self.window, self.seed = int(batch_size), int(window), int(seed)
         self.crop_frames, self.min_valid, self.shuffle = (lo, hi), int(min_valid), bool(shuffle)
         self.epoch, self.position = 0, 0
+        lo, hi = (0, self.batch_size) if rows is None else (int(rows[0]), int(rows[1]))
+        if not 0 <= lo < hi <= self.batch_size:
+            raise ValueError(f"WindowSampler: rows {rows} is not a non-empty slice of a batch of {batch_size}")
+        self.rows = (lo, hi)
         self._plan_cache = (None, None)
         if self.batches_per_epoch(0) == 0:
             raise ValueError(f"WindowSampler: epoch 0 has {len(self._plan(0))} windows, fewer than "
@@ -253,7 +385,8 @@ class WindowSampler:
             if self.batches_per_epoch() == 0 and self.position == 0:
                 raise ValueError(f"WindowSampler: epoch {self.epoch} has fewer windows than batch_size")
             self.epoch, self.position = self.epoch + 1, 0
-        rows = self._plan(self.epoch)[self.position * self.batch_size:(self.position + 1) * self.batch_size]
+        first = self.position * self.batch_size
+        rows = self._plan(self.epoch)[first + self.rows[0]:first + self.rows[1]]
         self.position += 1
         return self._gather(rows)
 
@@ -261,13 +394,11 @@ class WindowSampler:
         W = self.window
         out = {}
         frame_idx = rows[:, 1:2] + np.minimum(np.arange(W)[None], rows[:, 2:3] - 1)  # edge padding
+        seqs = [self.sequences[i] for i in rows[:, 0]]
+        seqs = [s.load() if isinstance(s, SequenceFile) else s for s in seqs]
         for k in self.keys:
             per_frame = ARRAY_KEYS[k][0][0] == "T"
-            vals = []
-            for (i, _, _), idx in zip(rows, frame_idx):
-                v = getattr(self.sequences[i], k)
-                vals.append(v[idx] if per_frame else v)
-            out[k] = np.stack(vals)
+            out[k] = np.stack([getattr(s, k)[idx] if per_frame else getattr(s, k) for s, idx in zip(seqs, frame_idx)])
         out["mask"] = np.arange(W)[None] < rows[:, 2:3]
         out["seq_index"] = rows[:, 0].astype(np.int32)
         out["start"] = rows[:, 1].astype(np.int32)
@@ -291,3 +422,62 @@ class WindowSampler:
         if epoch < 0 or position < 0:
             raise ValueError(f"WindowSampler.load_state_dict: epoch {epoch}, position {position} must be >= 0")
         self.epoch, self.position = epoch, position
+
+
+class Prefetcher:
+    """The batches of a ``WindowSampler`` made ``depth`` ahead in a background thread, so that the
+    training step does not wait for files to be read.
+
+    ``next()`` -> (batch, sampler state after that batch): checkpoint that state, not the
+    sampler's own (which is ahead), to resume exactly. ``transform(batch)`` runs in the thread too
+    (e.g. dropping keys, placing on devices). ``close()`` stops the thread; an exception in the
+    thread is raised by the next ``next()``.
+    """
+
+    def __init__(self, sampler: WindowSampler, depth: int = 2, transform=None):
+        if depth < 1:
+            raise ValueError(f"Prefetcher: depth is {depth}, expected >= 1")
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._transform = transform or (lambda b: b)
+        self._thread = threading.Thread(target=self._run, args=(sampler,), daemon=True, name="imuhoi-prefetch")
+        self._thread.start()
+
+    def _put(self, item) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self, sampler):
+        try:
+            while not self._stop.is_set():
+                b = sampler.next_batch()
+                if not self._put((self._transform(b), sampler.state_dict(), None)):
+                    return
+        except BaseException as e:  # handed to the consumer
+            self._put((None, None, e))
+
+    def next(self):
+        batch, state, err = self._q.get()
+        if err is not None:
+            self.close()
+            raise err
+        return batch, state
+
+    def close(self):
+        self._stop.set()
+        while self._thread.is_alive():
+            try:
+                self._q.get_nowait()
+            except queue.Empty:
+                self._thread.join(timeout=0.1)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
