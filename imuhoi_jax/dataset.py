@@ -186,29 +186,37 @@ def load_split(dataset_dir, split: str, allow_nan: bool = False, lazy: bool = Fa
     return [SequenceFile(p, cache) for p in paths]
 
 
-def _npz_headers(path) -> dict:
-    """{key: (shape, dtype)} of every ``.npy`` member of an ``.npz`` archive, from the headers only."""
-    out = {}
+def _npz_headers(path, read=("fps", "name")) -> tuple[dict, dict]:
+    """-> ({key: (shape, dtype)} of every ``.npy`` member of an ``.npz`` archive from its header,
+    {key: value} of the (small) members named in ``read``), without reading the other arrays."""
+    heads, values = {}, {}
     try:
         with zipfile.ZipFile(path) as zf:
             for name in zf.namelist():
                 if not name.endswith(".npy"):
                     continue
                 with zf.open(name) as f:
+                    if name[:-4] in read:
+                        a = np.lib.format.read_array(f, allow_pickle=False)
+                        values[name[:-4]] = a
+                        heads[name[:-4]] = (a.shape, a.dtype)
+                        continue
                     version = np.lib.format.read_magic(f)
-                    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-                    shape, _, dtype = read(f)
-                out[name[:-4]] = (tuple(shape), dtype)
+                    rd = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                    shape, _, dtype = rd(f)
+                heads[name[:-4]] = (tuple(shape), dtype)
     except (zipfile.BadZipFile, ValueError, OSError) as e:
         raise ValueError(f"{path}: not a readable .npz file ({e})") from None
-    return out
+    return heads, values
 
 
 class SequenceCache:
-    """Least-recently-used cache of validated sequences read from files, bounded in bytes.
+    """Least-recently-used cache of sequences read from files, bounded in bytes.
 
-    get(path) -> Sequence (``data.load_sequence``; the newest entry is kept even when it alone is
-    larger than the bound). Thread-safe (the ``Prefetcher`` thread and the main thread share it).
+    ``get(file, keys)`` -> Sequence. The first read of a file is ``data.load_sequence`` (every key,
+    every check); later reads of a file already validated load only ``keys`` (the arrays the
+    sampler gathers) without repeating the checks. The newest entry is kept even when it alone is
+    larger than the bound. Thread-safe (the ``Prefetcher`` thread and the main thread share it).
     """
 
     def __init__(self, max_mb: float = 256.0, allow_nan: bool = False):
@@ -216,23 +224,33 @@ class SequenceCache:
             raise ValueError(f"SequenceCache: max_mb is {max_mb}, expected > 0")
         self.max_bytes, self.allow_nan = int(max_mb * 2**20), bool(allow_nan)
         self._items: collections.OrderedDict = collections.OrderedDict()
+        self._validated: set[str] = set()
         self._bytes, self._lock = 0, threading.Lock()
         self.hits = self.misses = 0
 
-    def get(self, path) -> Sequence:
-        key = str(path)
+    def get(self, file: "SequenceFile", keys=None) -> Sequence:
+        key = str(file.path)
+        want = file.keys if keys is None else file.keys & set(keys)
         with self._lock:
-            if key in self._items:
+            if key in self._items and want <= self._items[key][0].arrays().keys():
                 self._items.move_to_end(key)
                 self.hits += 1
                 return self._items[key][0]
-        seq = data.load_sequence(path, allow_nan=self.allow_nan)  # outside the lock: reads overlap
+            validated = key in self._validated
+        # outside the lock: reads overlap
+        if validated:
+            with np.load(file.path, allow_pickle=False) as z:
+                seq = Sequence(fps=file.fps, name=file.name, **{k: z[k] for k in want})
+        else:
+            seq = data.load_sequence(file.path, allow_nan=self.allow_nan)
         size = sum(a.nbytes for a in seq.arrays().values())
         with self._lock:
             self.misses += 1
-            if key not in self._items:
-                self._items[key] = (seq, size)
-                self._bytes += size
+            self._validated.add(key)
+            if key in self._items:
+                self._bytes -= self._items.pop(key)[1]
+            self._items[key] = (seq, size)
+            self._bytes += size
             while self._bytes > self.max_bytes and len(self._items) > 1:
                 _, (_, n) = self._items.popitem(last=False)
                 self._bytes -= n
@@ -256,7 +274,7 @@ class SequenceFile:
         self.path, self._cache = Path(path), cache
         if not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no such sequence file")
-        heads = _npz_headers(self.path)
+        heads, values = _npz_headers(self.path)
         missing = [k for k in ("schema", "fps", *data.REQUIRED_KEYS) if k not in heads]
         if missing:
             raise ValueError(f"{self.path}: missing required key '{missing[0]}'")
@@ -273,12 +291,12 @@ class SequenceFile:
                 T = shape[0]
         self.keys = frozenset(k for k in ARRAY_KEYS if k in heads)
         self.n_frames = int(T)
-        with np.load(self.path, allow_pickle=False) as z:
-            self.fps = float(z["fps"])
-            self.name = str(z["name"]) if "name" in z.files else self.path.stem
+        self.fps = float(values["fps"])
+        self.name = str(values["name"]) if "name" in values else self.path.stem
 
-    def load(self) -> Sequence:
-        return self._cache.get(self.path)
+    def load(self, keys=None) -> Sequence:
+        """The sequence (all keys on its first read, validated; later, at least ``keys``)."""
+        return self._cache.get(self, keys)
 
     def __repr__(self):
         return f"SequenceFile({str(self.path)!r}, n_frames={self.n_frames})"
@@ -395,7 +413,7 @@ class WindowSampler:
         out = {}
         frame_idx = rows[:, 1:2] + np.minimum(np.arange(W)[None], rows[:, 2:3] - 1)  # edge padding
         seqs = [self.sequences[i] for i in rows[:, 0]]
-        seqs = [s.load() if isinstance(s, SequenceFile) else s for s in seqs]
+        seqs = [s.load(self.keys) if isinstance(s, SequenceFile) else s for s in seqs]
         for k in self.keys:
             per_frame = ARRAY_KEYS[k][0][0] == "T"
             out[k] = np.stack([getattr(s, k)[idx] if per_frame else getattr(s, k) for s, idx in zip(seqs, frame_idx)])
