@@ -254,3 +254,20 @@ def test_lazy_bad_header_names_file_and_key(small_set, tmp_path):
     data.write_npz(d / f"{name}.npz", arrays)
     with pytest.raises(ValueError, match=rf"{name}\.npz: key '.*' has \d+ frames, expected T = 3"):
         dataset.load_split(d, "train", lazy=True)
+
+
+# ------------------------------------------------------------------ CLI errors
+@pytest.mark.parametrize("flags, msg", [
+    (["--devices", "3"], "devices: asked for 3, but JAX sees 1"),
+    (["--coordinator", "localhost"], "expected HOST:PORT"),
+    (["--coordinator", "127.0.0.1:1", "--num-processes", "2", "--process-id", "2"], "process_id is 2"),
+])  # fmt: skip
+def test_cli_errors_are_one_line_exit_2(tmp_path, flags, msg):
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
+    env.pop("XLA_FLAGS", None)
+    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "train", "--config", str(TINY), "--workdir",
+                        str(tmp_path / "w"), *flags], env=env, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("imuhoi train: ") and msg in lines[0], r.stderr
+    assert not (tmp_path / "w").exists()  # nothing written
