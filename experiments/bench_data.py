@@ -5,7 +5,8 @@
         [--batch-size 16] [--window 120] [--cache-mb 256] [--steps 40] [--eager] [--json FILE]
 
 1. index: ``load_split(..., lazy=True)`` reads the archives' headers only.
-2. feed: ``WindowSampler.next_batch`` over the on-demand files (cache of ``--cache-mb`` MB), windows/s.
+2. feed: ``WindowSampler.next_batch`` over the on-demand files (cache of ``--cache-mb`` MB), windows/s;
+   then two epochs over a subset, first reads (validating) vs re-reads of checked files.
 3. train: ``--steps`` Stage I training steps (the jitted step of ``imuhoi_jax.train``) fed without
    and with the ``Prefetcher`` thread: time per step and the part of it spent waiting for data.
 4. peak RSS of this process (everything above), and with ``--eager`` the peak RSS of a child that
@@ -68,6 +69,7 @@ def main():
     ap.add_argument("--cache-mb", type=float, default=256.0)
     ap.add_argument("--feed-batches", type=int, default=100)
     ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--reread-sequences", type=int, default=400, help="sequences of the two-epoch feed measurement")
     ap.add_argument("--eager", action="store_true", help="also measure loading the split into memory (child process)")
     ap.add_argument("--json", help="write the figures here")
     a = ap.parse_args()
@@ -94,6 +96,24 @@ def main():
     print(f"feed: {out['feed_windows_per_s']:.0f} windows/s ({a.feed_batches} batches of {a.batch_size}, "
           f"one thread; cache {cache.nbytes / 2**20:.0f} MB, {cache.hits} hits / {cache.misses} misses); "
           f"RSS {rss_mb():.0f} MB, peak {peak_rss_mb():.0f} MB")
+
+    # epoch 1 validates every file it reads; later epochs read only the sampler's arrays of files
+    # already checked: measured on the first --reread-sequences files with a cache smaller than them
+    sub_cache = dataset.SequenceCache(64)
+    sub = [dataset.SequenceFile(s.path, sub_cache) for s in seqs[: a.reread_sequences]]
+    sub_sampler = dataset.WindowSampler(sub, a.batch_size, a.window, seed=0, keys=SAMPLER_KEYS)
+    for epoch in (1, 2):
+        n = sub_sampler.batches_per_epoch()
+        t0 = time.perf_counter()
+        for _ in range(n):
+            sub_sampler.next_batch()
+        out[f"feed_epoch{epoch}_windows_per_s"] = n * a.batch_size / (time.perf_counter() - t0)
+    sub_sampler.next_batch()  # into epoch 3: the two epochs are complete
+    print(f"feed over {len(sub)} sequences ({sum(x.n_frames for x in sub) / sub[0].fps / 3600:.2f} h), cache 64 MB "
+          f"({sub_cache.hits} hits / {sub_cache.misses} misses): epoch 1 (validating reads) "
+          f"{out['feed_epoch1_windows_per_s']:.0f} windows/s, epoch 2 (checked files, sampler keys only) "
+          f"{out['feed_epoch2_windows_per_s']:.0f} windows/s")
+    del sub, sub_sampler, sub_cache
 
     d = json.loads((ROOT / "experiments" / "configs" / "tiny.json").read_text())
     tcfg = TrainConfig(dataset=str(a.data), batch_size=a.batch_size, window=a.window,
