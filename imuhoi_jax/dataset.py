@@ -210,6 +210,11 @@ def _npz_headers(path, read=("fps", "name")) -> tuple[dict, dict]:
     return heads, values
 
 
+def _schema_dtype(key, a):
+    """An array of a file already validated, in the dtype ``data.load_sequence`` gives it."""
+    return a.astype(np.bool_ if ARRAY_KEYS[key][1] == "bool" else np.float32, copy=False)
+
+
 class SequenceCache:
     """Least-recently-used cache of sequences read from files, bounded in bytes.
 
@@ -240,7 +245,7 @@ class SequenceCache:
         # outside the lock: reads overlap
         if validated:
             with np.load(file.path, allow_pickle=False) as z:
-                seq = Sequence(fps=file.fps, name=file.name, **{k: z[k] for k in want})
+                seq = Sequence(fps=file.fps, name=file.name, **{k: _schema_dtype(k, z[k]) for k in want})
         else:
             seq = data.load_sequence(file.path, allow_nan=self.allow_nan)
         size = sum(a.nbytes for a in seq.arrays().values())

@@ -183,6 +183,7 @@ def _same_batches(a, b):
     assert a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        assert a[k].dtype == b[k].dtype, k
 
 
 def test_lazy_sampler_gives_the_in_memory_batches(small_set):
@@ -197,6 +198,24 @@ def test_lazy_sampler_gives_the_in_memory_batches(small_set):
     cache = lazy[0]._cache
     assert cache.misses > len(lazy) and cache.nbytes <= max(cache.max_bytes, max(
         sum(x.nbytes for x in s.arrays().values()) for s in eager))  # evicted, bounded
+
+
+def test_lazy_rereads_keep_the_schema_dtypes(small_set, tmp_path):
+    """A file stored as float64 / uint8 (castable, valid) reads as float32 / bool on every read."""
+    import shutil
+
+    d = tmp_path / "wide"
+    shutil.copytree(small_set, d)
+    for name in data.load_manifest(d)["splits"]["train"]:
+        arrays = dict(np.load(d / f"{name}.npz"))
+        arrays.update(imu_acc=arrays["imu_acc"].astype(np.float64), contact=arrays["contact"].astype(np.uint8))
+        data.write_npz(d / f"{name}.npz", arrays)
+    a = dataset.WindowSampler(dataset.load_split(d, "train"), 2, 60, seed=2, keys=SAMPLER_KEYS)
+    lazy = dataset.load_split(d, "train", lazy=True, cache_mb=0.3)
+    b = dataset.WindowSampler(lazy, 2, 60, seed=2, keys=SAMPLER_KEYS)
+    for _ in range(12):
+        _same_batches(a.next_batch(), b.next_batch())
+    assert lazy[0]._cache.misses > len(lazy)
 
 
 def test_sampler_rows_are_the_process_share(small_set):
