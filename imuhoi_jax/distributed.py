@@ -31,10 +31,14 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
 
     Arguments left None come from the environment: ``JAX_COORDINATOR_ADDRESS`` (HOST:PORT),
     ``JAX_NUM_PROCESSES``, ``JAX_PROCESS_ID``; when some are still missing, JAX detects them on the
-    clusters it knows (SLURM, Open MPI, Kubernetes, TPU pods). Call before any other JAX work.
+    clusters it knows (SLURM, Open MPI, Kubernetes, TPU pods); ``coordinator="auto"`` asks JAX to
+    detect all three there. Call before any other JAX work.
     -> True when a multi-process run was initialised, False for a plain single-process run.
     """
     env = os.environ
+    if coordinator == "auto":
+        jax.distributed.initialize()
+        return True
     coordinator = coordinator or env.get("JAX_COORDINATOR_ADDRESS") or None
     if num_processes is None and env.get("JAX_NUM_PROCESSES"):
         num_processes = _env_int("JAX_NUM_PROCESSES")

@@ -35,7 +35,7 @@ def add_arguments(p):
                         "over the devices (must be divisible). Default: one device; every device in a multi-process run")
     p.add_argument("--coordinator", metavar="HOST:PORT",
                    help="multi-process run: address of process 0's coordinator (jax.distributed; default: "
-                        "$JAX_COORDINATOR_ADDRESS, or detected on SLURM / Open MPI / Kubernetes)")
+                        "$JAX_COORDINATOR_ADDRESS), or 'auto' to let JAX detect the run on SLURM / Open MPI / Kubernetes")
     p.add_argument("--num-processes", type=int, metavar="N", help="multi-process run: number of processes (default: $JAX_NUM_PROCESSES)")
     p.add_argument("--process-id", type=int, metavar="I", help="multi-process run: this process's index 0..N-1 (default: $JAX_PROCESS_ID)")
     p.add_argument("--cache-mb", type=float, default=256.0,
