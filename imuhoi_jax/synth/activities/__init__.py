@@ -1,0 +1,35 @@
+"""The activities of the synthetic data, one small module per family.
+
+An activity is a function ``act(P: Planner)`` that appends one episode to the plan, starting at
+the planning cursor ``P.f`` and leaving ``P.f`` at its end: it records
+``P.episodes.append([start, None, name])`` first and sets the end frame last, and it composes the
+planner's primitives (``locomote_to``, ``approach``, ``hand_to_object``, ``obj_pick``,
+``obj_move_local``, ``put_down``, ...). It leaves the object at rest and both hands free (the
+next activity starts from there). Draw every random choice from ``P.rng`` (via ``P.U`` and
+``P.sec``) so that a seed fixes the sequence.
+
+To add one: write ``act_<name>`` in a module here, list it in ``ACTS`` below and ``name`` in
+``synth.config.ACTIVITIES`` (with the object categories it can use in ``_ACTIVITY_OBJECTS`` and
+a weight in ``SynthConfig.activity_weights``).
+"""
+
+from __future__ import annotations
+
+from ..config import ACTIVITIES
+from .carry import act_carry_one_hand, act_carry_two_hand, act_hand_transfer
+from .idle import act_stand, act_walk
+from .lift import act_lift_overhead
+from .push import act_push
+from .reach import act_reach
+from .swing import act_swing_tool
+
+ACTS = {
+    "walk": act_walk, "stand": act_stand, "reach": act_reach, "carry_one_hand": act_carry_one_hand,
+    "carry_two_hand": act_carry_two_hand, "hand_transfer": act_hand_transfer, "push": act_push,
+    "lift_overhead": act_lift_overhead, "swing_tool": act_swing_tool,
+}  # fmt: skip
+if tuple(ACTS) != ACTIVITIES:
+    raise ImportError(f"synth.activities.ACTS {tuple(ACTS)} and synth.config.ACTIVITIES {ACTIVITIES} differ")
+
+__all__ = ["ACTS", "act_carry_one_hand", "act_carry_two_hand", "act_hand_transfer", "act_lift_overhead",
+           "act_push", "act_reach", "act_stand", "act_swing_tool", "act_walk"]
