@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import sys
 from pathlib import Path
 
 import jax
@@ -33,6 +34,29 @@ def _ocp():
     import orbax.checkpoint as ocp
 
     return ocp
+
+
+def _silence_orphaned_reads():
+    """After a failed restore, drop the "Event loop is closed" errors of its orphaned reads.
+
+    orbax runs a restore in a fresh asyncio loop and closes it as soon as the first read fails;
+    the tensorstore reads still in flight complete later (often at interpreter exit) and their
+    callbacks find the loop closed, each printing a ``RuntimeError: Event loop is closed``
+    traceback through ``sys.unraisablehook``. The error itself has been reported by then (a
+    ``CheckpointError``), so exactly these are filtered out; anything else still reaches the
+    previous hook. There is no handle on those reads to await instead.
+    """
+    prev = sys.unraisablehook
+    if getattr(prev, "_imuhoi_orphaned_reads", False):
+        return
+
+    def hook(u):
+        if isinstance(u.exc_value, RuntimeError) and str(u.exc_value) == "Event loop is closed":
+            return
+        prev(u)
+
+    hook._imuhoi_orphaned_reads = True
+    sys.unraisablehook = hook
 
 
 def tree_checksums(tree) -> dict:
@@ -78,8 +102,11 @@ def save_weights(directory, params, config: dict, extra_files: dict | None = Non
     d.mkdir(parents=True, exist_ok=True)
     params = jax.tree.map(np.asarray, params)
     ckptr = ocp.StandardCheckpointer()
-    ckptr.save(d / "params", params, force=True)
-    ckptr.wait_until_finished()
+    try:
+        ckptr.save(d / "params", params, force=True)
+        ckptr.wait_until_finished()
+    finally:
+        ckptr.close()
     write_json_atomic(d / "params.sha256.json", tree_checksums(params))
     write_json_atomic(d / "config.json", config)
     for name, obj in (extra_files or {}).items():
@@ -92,10 +119,14 @@ def load_params(directory, abstract_params):
     d = Path(directory).absolute()
     if not (d / "params").is_dir():
         raise CheckpointError(f"{d}: no 'params' checkpoint folder (expected {d / 'params'})")
+    ckptr = ocp.StandardCheckpointer()
     try:
-        params = ocp.StandardCheckpointer().restore(d / "params", abstract_params)
+        params = ckptr.restore(d / "params", abstract_params)
     except Exception as e:  # orbax / tensorstore raise many types; name the folder and the cause
+        _silence_orphaned_reads()
         raise CheckpointError(f"{d / 'params'}: cannot restore the parameters against the config's model: {type(e).__name__}: {e}") from e
+    finally:
+        ckptr.close()
     sums = d / "params.sha256.json"
     if not sums.exists():
         raise CheckpointError(f"{d}: 'params.sha256.json' is missing; cannot verify the weights")
@@ -155,6 +186,7 @@ class TrainCheckpointer:
                 step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state), meta=ocp.args.JsonRestore())
             )
         except Exception as e:
+            _silence_orphaned_reads()
             raise CheckpointError(f"{where}: cannot restore training state (corrupt, truncated, or saved with another config): {type(e).__name__}: {e}") from e
         meta = dict(r.meta)
         _verify_checksums(r.state, meta.pop("checksums", {}), where)

@@ -4,6 +4,12 @@ Each command module defines ``HELP`` (one line), ``EXAMPLE`` (a shell line), ``a
 and ``main(args) -> int``; it imports JAX and the heavy modules inside ``main`` so that
 ``imuhoi --help`` stays fast. A command whose module does not exist yet is still listed, and says
 which issue brings it instead of printing anything fake.
+
+Errors end the same way for every command (``main``): one line ``imuhoi <command>: error: ...``
+on stderr and exit status 2 for bad input (argument errors included: no usage block), no
+traceback, and no output left behind: an ``--out`` / ``--json`` path that did not exist before
+the command is removed again when the command fails. An unexpected exception (a bug) is one line
+too, with exit status 1; ``IMUHOI_TRACEBACK=1`` shows its traceback.
 """
 
 from __future__ import annotations
@@ -11,7 +17,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import os
+import shutil
 import sys
+import zipfile
+from pathlib import Path
 
 # name -> (issue that brings it, one-line help used until the module exists)
 COMMANDS = {
@@ -31,6 +41,54 @@ COMMANDS = {
 }
 
 
+# arguments naming what a command writes; removed again when the command fails (if they are new)
+OUTPUT_ARGS = ("out", "json")
+# bad input, not a bug: one line, exit 2 (plus CheckpointError and the export module's
+# FFmpegNotFoundError, matched by name so that this module does not import JAX)
+USER_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile)
+USER_ERROR_NAMES = ("CheckpointError", "FFmpegNotFoundError")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (the default prints the whole usage block first)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def _is_user_error(e: BaseException) -> bool:
+    return isinstance(e, USER_ERRORS) or any(c.__name__ in USER_ERROR_NAMES for c in type(e).__mro__)
+
+
+def _new_outputs(args) -> list:
+    """The outermost not-yet-existing folder or file of each output argument (what a failed
+    command must not leave behind)."""
+    out = []
+    for a in OUTPUT_ARGS:
+        v = getattr(args, a, None)
+        if not isinstance(v, (str, os.PathLike)) or str(v) in ("", "-") or "://" in str(v):
+            continue
+        p = Path(v).absolute()
+        if os.path.lexists(p):
+            continue
+        while not os.path.lexists(p.parent) and p.parent != p:
+            p = p.parent
+        out.append(p)
+    return out
+
+
+def _remove(paths):
+    for p in paths:
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        elif os.path.lexists(p):
+            p.unlink()
+
+
 def _module_name(name: str) -> str:
     return f"imuhoi_jax.commands.{name.replace('-', '_')}"
 
@@ -40,7 +98,7 @@ def _has_module(name: str) -> bool:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="imuhoi",
         description="IMU-HOI in JAX: human pose, root translation and object trajectory from "
         "6 body IMUs + 1 object IMU, with contact-gated FK/IMU fusion.",
@@ -68,9 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
+def _dispatch(parser, args, extra) -> int:
     if args.command is None:
         parser.print_help()
         return 0
@@ -82,6 +138,35 @@ def main(argv=None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     mod = importlib.import_module(_module_name(name))
     return int(mod.main(args) or 0)
+
+
+def main(argv=None) -> int:
+    """The ``imuhoi`` console script. -> exit status; every failure is one line on stderr."""
+    parser = build_parser()
+    prog, created = "imuhoi", []
+    try:
+        args, extra = parser.parse_known_args(argv)
+        prog = f"imuhoi {args.command}" if args.command else prog
+        created = _new_outputs(args)
+        rc = _dispatch(parser, args, extra)
+    except SystemExit as e:  # argparse: --help (0) or a one-line usage error (2)
+        rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        rc = 130
+    except Exception as e:
+        if os.environ.get("IMUHOI_TRACEBACK"):
+            raise
+        if _is_user_error(e):
+            print(f"{prog}: error: {_one_line(e)}", file=sys.stderr)
+            rc = 2
+        else:
+            print(f"{prog}: internal error: {type(e).__name__}: {_one_line(e)} "
+                  "(set IMUHOI_TRACEBACK=1 to see the traceback)", file=sys.stderr)
+            rc = 1
+    if rc:
+        _remove(created)
+    return rc
 
 
 if __name__ == "__main__":
