@@ -426,6 +426,18 @@ def format_table(res: dict, title: str | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def display_path(path, root=None) -> str:
+    """``path`` as results should name it: relative to ``root`` (default: the working directory)
+    when it lies inside, POSIX separators; otherwise as given. Results written by one machine
+    then carry no machine-specific prefix (``/home/me/imuhoi-jax/runs/x`` -> ``runs/x``)."""
+    p = Path(path)
+    base = Path.cwd() if root is None else Path(root)
+    try:
+        return p.absolute().relative_to(base.absolute()).as_posix() or "."
+    except ValueError:
+        return str(path)
+
+
 def write_json(res: dict, path) -> Path:
     """Write ``res`` as strict JSON (NaN -> null). -> the path."""
     path = Path(path)

@@ -55,8 +55,10 @@ def _load_model(args):
     if args.weights:
         from imuhoi_jax.checkpoint import load_weights
 
+        from imuhoi_jax.evaluate import display_path
+
         params, cfg = load_weights(args.weights)
-        return params, cfg, str(Path(args.weights))
+        return params, cfg, display_path(args.weights)
     path = Path(args.config)
     if not path.is_file():
         raise FileNotFoundError(f"--config {path}: no such file")
@@ -87,13 +89,14 @@ def _load_data(args):
     from tqdm.auto import tqdm
 
     from imuhoi_jax import data
+    from imuhoi_jax.evaluate import display_path
 
     allow_nan = args.on_invalid == "hold"
     src = Path(args.data)
     if src.is_file():
         if args.split is not None:
             raise ValueError(f"--split {args.split}: --data {src} is a single file, not a dataset folder")
-        return [data.load_sequence(src, allow_nan=allow_nan)], str(src)
+        return [data.load_sequence(src, allow_nan=allow_nan)], display_path(src)
     if not src.is_dir():
         raise FileNotFoundError(f"--data {src}: no such file or folder")
     has_manifest = (src / data.MANIFEST).is_file()
@@ -114,7 +117,7 @@ def _load_data(args):
         raise ValueError(f"--data {src}: split '{split}' holds no sequences")
     seqs = [data.load_sequence(p, allow_nan=allow_nan)
             for p in tqdm(paths, desc="load", unit="seq", disable=args.no_progress)]  # fmt: skip
-    return seqs, f"{src} (split {split})"
+    return seqs, f"{display_path(src)} (split {split})"
 
 
 def main(args) -> int:
