@@ -47,6 +47,12 @@ OPTIONAL_KEYS = {
     "obj_ref_offset": ((3,), "float"),
 }
 ARRAY_KEYS = {**REQUIRED_KEYS, **OPTIONAL_KEYS}
+# Largest plausible magnitude per float key (rotations are bounded by their own check): finite
+# values beyond these are corrupt or in the wrong units, never a recording (1e4 m/s² is ~1000 g,
+# past any IMU's range; 1e4 m is 10 km; a bone or mounting offset of 10 m is no body).
+MAX_ABS = {"imu_acc": 1e4, "obj_imu_acc": 1e4, "root": 1e4, "joints": 1e4, "obj_pos": 1e4,
+           "offsets": 10.0, "obj_ref_offset": 10.0}
+MAX_FPS = 10000.0
 IMU_KEYS = tuple(REQUIRED_KEYS)  # the only arrays that may hold NaN with allow_nan=True
 GT_KEYS = tuple(OPTIONAL_KEYS)
 META_KEYS = ("name", "dataset", "object", "subject", "activity")
@@ -168,6 +174,18 @@ def _check_finite(src, key, a, allow_nan):
                    "expected finite values")
 
 
+def _check_range(src, key, a):
+    lim = MAX_ABS.get(key)
+    if lim is None:
+        return
+    with np.errstate(invalid="ignore"):
+        bad = np.abs(a) > lim  # NaN (allow_nan) compares False
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise _err(src, key, f"has {int(bad.sum())} values beyond ±{lim:g}, first {float(a[idx]):.6g} at index "
+                   f"{idx}; expected SI units (m, m/s²) within the plausible range")
+
+
 def _check_rotations(src, key, R):
     R64 = R.astype(np.float64)
     ok = np.all(np.isfinite(R64), axis=(-1, -2))  # NaN samples (allow_nan) are skipped
@@ -216,9 +234,11 @@ def sequence_from_arrays(arrays: dict, source: str = "<arrays>", allow_nan: bool
     if "fps" not in arrays:
         raise ValueError(f"{source}: missing required key 'fps' (frames per second, a float scalar)")
     fps = np.asarray(arrays["fps"])
-    if fps.shape != () or not np.issubdtype(fps.dtype, np.number) or not np.isfinite(fps) or float(fps) <= 0:
+    fps_ok = (fps.shape == () and np.issubdtype(fps.dtype, np.number) and not np.iscomplexobj(fps)
+              and np.isfinite(fps) and 0 < float(fps) <= MAX_FPS)
+    if not fps_ok:
         raise _err(source, "fps", f"is {fps.tolist() if fps.dtype.kind in 'iuf' else repr(fps)} "
-                   f"(shape {fps.shape}), expected a positive finite scalar")
+                   f"(shape {fps.shape}), expected a positive finite scalar <= {MAX_FPS:g}")
     for k in REQUIRED_KEYS:
         if k not in arrays or arrays[k] is None:
             shape, _ = REQUIRED_KEYS[k]
@@ -245,6 +265,7 @@ def sequence_from_arrays(arrays: dict, source: str = "<arrays>", allow_nan: bool
                            f"(T = {T} frames from key '{t_key}')")
         if kind != "bool":
             _check_finite(source, k, a, allow_nan and k in IMU_KEYS)
+            _check_range(source, k, a)
         if kind == "rot":
             _check_rotations(source, k, a)
         fields[k] = a
@@ -339,7 +360,11 @@ def load_sequence(path, allow_nan: bool = False) -> Sequence:
             try:
                 arrays[k] = npz[k]
             except ValueError as e:
-                raise _err(src, k, f"cannot be read without pickle ({e}); expected a plain array") from None
+                if "pickle" in str(e):
+                    raise _err(src, k, f"cannot be read without pickle ({e}); expected a plain array") from None
+                raise _err(src, k, f"cannot be read ({e}); the file is corrupt") from None
+            except Exception as e:  # a damaged archive: bad CRC, truncated deflate stream, bad header
+                raise _err(src, k, f"cannot be read ({type(e).__name__}: {e}); the file is corrupt") from None
     if "schema" not in arrays:
         raise ValueError(f"{src}: missing required key 'schema' (expected the integer {SCHEMA})")
     return sequence_from_arrays(arrays, source=src, allow_nan=allow_nan)
@@ -399,8 +424,12 @@ def _validate_manifest(m, src, directory, check_files):
     for k in _MANIFEST_REQUIRED:
         if k not in m:
             raise ValueError(f"{src}: missing required field '{k}'")
-    if not isinstance(m["fps"], (int, float)) or not m["fps"] > 0:
-        raise ValueError(f"{src}: field 'fps' is {m['fps']!r}, expected a positive number")
+    for k in ("name", "source", "created_by"):
+        if not isinstance(m[k], str):
+            raise ValueError(f"{src}: field '{k}' is {type(m[k]).__name__} {m[k]!r:.60}, expected a string")
+    fps = m["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (0 < fps <= MAX_FPS):
+        raise ValueError(f"{src}: field 'fps' is {fps!r:.60}, expected a positive number <= {MAX_FPS:g}")
     splits = m["splits"]
     if not isinstance(splits, dict):
         raise ValueError(f"{src}: field 'splits' is {type(splits).__name__}, expected an object "
@@ -435,14 +464,14 @@ def load_manifest(directory, verify_hash: bool = False) -> dict:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no manifest.json in dataset folder {directory}")
     try:
-        with open(path) as f:
+        with open(path, encoding="utf-8") as f:
             m = json.load(f)
-    except json.JSONDecodeError as e:
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: not valid JSON ({e})") from None
     m = _validate_manifest(m, str(path), directory, check_files=True)
     if verify_hash:
-        if "sha256" not in m:
-            raise ValueError(f"{path}: verify_hash asked but the manifest has no 'sha256' field")
+        if not isinstance(m.get("sha256"), str):
+            raise ValueError(f"{path}: verify_hash asked but the manifest has no 'sha256' string field")
         h = dataset_hash(directory, manifest_names(m))
         if h != m["sha256"]:
             raise ValueError(f"{path}: field 'sha256' is {m['sha256']}, but the files hash to {h}")
