@@ -1,5 +1,7 @@
 # `make demo` and `make test` work on a fresh machine: they create .venv when it is missing.
 VENV ?= .venv
+# test processes (pytest-xdist); 2 fits the 2-core reference machine and its memory
+TEST_WORKERS ?= 2
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
@@ -17,7 +19,7 @@ demo: $(STAMP)
 	$(VENV)/bin/imuhoi demo --out demo_out
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 clean:
 	rm -rf demo_out .pytest_cache

@@ -223,6 +223,7 @@ def star_run(tmp_path_factory):
     return cfg, work, after
 
 
+@pytest.mark.slow  # trains a tiny TransPose*
 def test_star_training_freezes_by_key(star_run):
     _, work, after = star_run
     for stage, prev, trained in (("backbone", "init", "backbone"), ("obj_head", "backbone", "obj_head")):
@@ -236,6 +237,7 @@ def test_star_training_freezes_by_key(star_run):
     assert all(np.isfinite(r["loss"]) for r in recs if "loss" in r)
 
 
+@pytest.mark.slow  # trains a tiny TransPose*
 def test_star_weights_load_and_evaluate(star_run):
     cfg, work, after = star_run
     params, bc = B.load_weights(work / "weights")

@@ -210,6 +210,7 @@ def long_grad(setup):
     return val, out, grads, T
 
 
+@pytest.mark.slow  # gradient through 3000 frames
 def test_long_sequence_no_nan_gradient(long_grad):
     val, out, grads, T = long_grad
     assert np.isfinite(float(val))
@@ -218,6 +219,7 @@ def test_long_sequence_no_nan_gradient(long_grad):
         assert np.isfinite(np.asarray(g)).all(), jax.tree_util.keystr(path)
 
 
+@pytest.mark.slow  # gradient through 3000 frames
 def test_fused_position_gradient_reaches_pose_and_gate(long_grad):
     _, _, grads, _ = long_grad
     arms = jax.tree.leaves(grads["stage2"]["arms_pose"])

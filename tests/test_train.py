@@ -35,6 +35,7 @@ def curriculum(tmp_path_factory):
     return cfg, work, after
 
 
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
 def test_every_stage_logged_and_plotted(curriculum):
     _, work, _ = curriculum
     recs = [json.loads(x) for x in (work / "log.jsonl").read_text().splitlines()]
@@ -48,6 +49,7 @@ def test_every_stage_logged_and_plotted(curriculum):
     assert json.loads((work / "config.json").read_text()) == TrainConfig.load(CONFIG).to_dict()
 
 
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
 @pytest.mark.parametrize("stage", STAGE_ORDER)
 def test_frozen_bit_identical_trainable_moved(curriculum, stage):
     _, _, after = curriculum
@@ -64,12 +66,14 @@ def test_frozen_bit_identical_trainable_moved(curriculum, stage):
             assert same(before[key], now[key]), f"stage {stage}: frozen {key} changed"
 
 
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
 def test_temperature_fitted_after_stage1(curriculum):
     _, _, after = curriculum
     t = float(after["1"]["stage1"]["temperature"])
     assert t > 0 and t != 1.0
 
 
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
 def test_weights_load_back(curriculum):
     _, work, after = curriculum
     params, mcfg = load_weights(work / "weights")
@@ -77,6 +81,7 @@ def test_weights_load_back(curriculum):
     assert mcfg.poser_hidden == 8
 
 
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
 def test_resume_after_kill_is_bit_identical(curriculum, tmp_path):
     cfg, work, after = curriculum
     shutil.copytree(work / "data", tmp_path / "data")  # same data, no regeneration
@@ -88,6 +93,7 @@ def test_resume_after_kill_is_bit_identical(curriculum, tmp_path):
     assert same(resumed, after["joint"])
 
 
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
 def test_resume_with_other_config_is_an_error(curriculum, tmp_path):
     cfg, work, _ = curriculum
     shutil.copytree(work, tmp_path / "w")
@@ -96,6 +102,7 @@ def test_resume_with_other_config_is_an_error(curriculum, tmp_path):
         train(other, tmp_path / "w", resume=True, progress=False)
 
 
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
 def test_corrupt_checkpoint_is_an_error_not_a_restart(curriculum, tmp_path):
     cfg, work, _ = curriculum
     shutil.copytree(work, tmp_path / "w")
@@ -114,6 +121,7 @@ def test_unknown_config_keys_are_errors(tmp_path):
         TrainConfig.from_dict({"weights": {"obj_errr": 1.0}})
 
 
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
 def test_beta_tau_fixed_unless_learnable(curriculum):
     """learn_beta_tau is off by default: Stage III and the joint stage leave beta and tau at 5."""
     _, _, after = curriculum

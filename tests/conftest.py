@@ -1,0 +1,34 @@
+"""Settings shared by the whole test session (issue 16: the suite in half the time).
+
+Compilation, not execution, is what the suite spends its time on (tiny models, short
+sequences): XLA's backend optimisations are switched off for the tests
+(``jax_disable_most_optimizations``, exported as ``JAX_DISABLE_MOST_OPTIMIZATIONS=1`` so that the
+CLI tests' subprocesses get it too), which cuts the CPU time of a compile by about 40 % and
+leaves the numbers equal to float32 rounding (every assertion keeps its tolerance).
+``IMUHOI_TEST_FULL_XLA=1`` runs the suite with the optimising compiler instead.
+
+``make test`` spreads the test files over 2 processes (pytest-xdist, ``--dist loadfile``: the tests
+of one file share a process, so its module-scoped fixtures and compiled programs are built once).
+Tests marked ``slow`` (training runs) are part of it; ``-m 'not slow'`` skips them locally.
+"""
+
+from __future__ import annotations
+
+import os
+
+if not os.environ.get("IMUHOI_TEST_FULL_XLA"):
+    os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_disable_most_optimizations", os.environ.get("JAX_DISABLE_MOST_OPTIMIZATIONS") == "1")
+
+# The longest files start first, so that with 2 processes no long file is left to run alone at
+# the end (longest-processing-time-first); the order inside a file is unchanged.
+LONGEST_FIRST = ("test_train.py", "test_baselines.py", "test_model.py", "test_convert_omomo.py", "test_evaluate.py",
+                 "test_geometry.py", "test_body_model.py", "test_metrics.py")  # fmt: skip
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(rank)))  # stable: keeps each file's order
