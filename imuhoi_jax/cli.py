@@ -41,8 +41,9 @@ COMMANDS = {
 }
 
 
-# arguments naming what a command writes; removed again when the command fails (if they are new)
-OUTPUT_ARGS = ("out", "json")
+# arguments naming what a command writes (--out, --json, export --to); removed again when the
+# command fails, if they did not exist before it
+OUTPUT_ARGS = ("out", "json", "to")
 # bad input, not a bug: one line, exit 2 (plus CheckpointError and the export module's
 # FFmpegNotFoundError, matched by name so that this module does not import JAX)
 USER_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile)
