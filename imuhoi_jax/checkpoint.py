@@ -46,6 +46,11 @@ def _silence_orphaned_reads():
     ``CheckpointError``), so exactly these are filtered out; anything else still reaches the
     previous hook. There is no handle on those reads to await instead.
     """
+    import logging
+
+    # the same orphaned callbacks also surface through asyncio's "Exception in callback" log
+    # record (with the traceback) when they run on a loop that is closing
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
     prev = sys.unraisablehook
     if getattr(prev, "_imuhoi_orphaned_reads", False):
         return

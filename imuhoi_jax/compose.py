@@ -18,6 +18,8 @@ puts one catalogue object (``imuhoi_jax.objects``) where a hand actually goes:
 * **Arm IK** (optional, ``cfg.arm_ik``): when the object's bottom at a pick-up would float a
   little above the floor (< ``floor_snap``), it is put on the floor and the arm reaches down to it
   with two-bone IK blended in around the pick-up; used IK is flagged in ``activity`` ("+ik").
+* A put-down object stays where it is: it is picked up again only at a moment when a wrist comes
+  back to its grasp (within ``regrasp_dist``), so an object never jumps.
 * Between holds the object rests where it was put, still; a sequence may start mid-hold (a crop
   of a longer recording) or hold nothing at all (the object at rest away from the body's path).
 
@@ -58,6 +60,7 @@ class ComposeConfig:
     transfer_dist: float = 0.30  # wrists this close allow a hand-over
     transfer_overlap: int = 3  # frames both hands hold during a hand-over
     floor_snap: float = 0.15
+    regrasp_dist: float = 0.08  # a put-down object is picked up again only by a wrist this close
     arm_ik: bool = True
 
     def to_dict(self) -> dict:
@@ -202,9 +205,22 @@ def _plan_one_hand(sc: _Scene, spec, verts, t0, start_held):
             if not got:
                 return t
             c_a, R_a, _ = got
+        elif not first:
+            # picked up again from where it was put down: only where a wrist comes back to it
+            lo = t + sc.sec(sc.rng.uniform(*cfg.rest_s))
+            c_a, R_a = sc.c[t], sc.R[t]
+            a = None
+            for h in sc.rng.permutation(2):
+                f, w = sc.candidates(int(h), lo, sc.T - sc.sec(0.5))
+                near = [x for x in f if np.linalg.norm(sc.W[x, h] - (c_a + R_a @ spec.wrist_point(grasp)))
+                        < cfg.regrasp_dist]
+                if near:
+                    a, hand = int(near[int(sc.rng.integers(len(near)))]), int(h)
+                    break
+            if a is None:
+                return t
         else:
-            lo = t + (0 if first else sc.sec(sc.rng.uniform(*cfg.rest_s)))
-            f, w = sc.candidates(hand, lo, sc.T - sc.sec(0.5))
+            f, w = sc.candidates(hand, t, sc.T - sc.sec(0.5))
             got = None
             for a in sc.pick(f, w):
                 got = _rest_pose_for_grasp(sc, spec, verts, hand, a, grasp)
@@ -248,18 +264,10 @@ def _plan_one_hand(sc: _Scene, spec, verts, t0, start_held):
                         _ok_hold(sc, verts, c[: cand - a], R[: cand - a]):
                     b = cand
                     break
-            if b is None:
-                continue_to_end = _ok_hold(sc, verts, c, R)
-                if not continue_to_end:
-                    # drop the hold: the object stays where it was
-                    sc.c[a:] = np.where(np.isnan(sc.c[a:]), c_a, sc.c[a:])
-                    sc.R[a:] = np.where(np.isnan(sc.R[a:]), R_a, sc.R[a:])
-                    return sc.T
-                b = sc.T
-        else:
-            if not _ok_hold(sc, verts, c, R):
-                sc.c[a:] = c_a
-                sc.R[a:] = R_a
+        if b is None:
+            if not _ok_hold(sc, verts, c, R):  # held to the end it would go through the floor:
+                sc.c[a:] = np.where(np.isnan(sc.c[a:]), c_a, sc.c[a:])  # drop the hold
+                sc.R[a:] = np.where(np.isnan(sc.R[a:]), R_a, sc.R[a:])
                 return sc.T
             b = sc.T
         sc.c[a:b], sc.R[a:b] = c[: b - a], R[: b - a]

@@ -9,6 +9,7 @@ import pytest
 
 from imuhoi_jax import body, compose, data, dataset, realmotion
 from imuhoi_jax.compose import ComposeConfig, _lowest, _tilt_deg, _vertices
+from imuhoi_jax.objects import WRIST_STANDOFF
 
 SHARED_MOCAP = realmotion.Path(__file__).resolve().parents[2] / "shared" / "mocap" / "cmu"
 
@@ -80,7 +81,7 @@ def _segments(mask):
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
 
-@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("seed", range(12))
 def test_composed_hoi_is_physical(library, seed):
     rng = np.random.default_rng(seed)
     clip = realmotion.augment(library[(seed * 7) % len(library)], rng)
@@ -103,6 +104,10 @@ def test_composed_hoi_is_physical(library, seed):
     assert np.abs(np.diff(m["obj_pos"], axis=0)[still]).max(initial=0) < 1e-6
     assert np.all(_tilt_deg(R[free]) <= ComposeConfig().max_rest_tilt_deg + 1e-3)
     assert not m["obj_moving"][1:][still].any()
+    # picked up where it rests: no jump at a contact onset after a frame without contact
+    onset = np.flatnonzero(con.any(1)[1:] & free[:-1]) + 1
+    for a in onset:
+        assert np.abs(m["obj_pos"][a] - m["obj_pos"][a - 1]).max() < 1e-5, a
     # rigid one-hand holds: the wrist's offset in the object frame is constant within a segment
     two = "two_hand" in m["activity"]
     for h, jw in ((0, 20), (1, 21)):
@@ -112,9 +117,10 @@ def test_composed_hoi_is_physical(library, seed):
                 continue
             off = np.einsum("tji,tj->ti", R[a:b], m["joints"][a:b, jw] - m["obj_pos"][a:b])[sole]
             assert np.abs(off - off[0]).max() < 1e-3, (h, a, b)
-            # the wrist sits at the grasp's standoff from the object
-            d = np.linalg.norm(m["joints"][a:b, jw] - c[a:b], axis=-1)
-            assert d.max() < 0.6
+            # the wrist sits at the object: its size + the grasp standoff + the re-grasp tolerance
+            d = np.linalg.norm(m["joints"][a:b, jw] - c[a:b], axis=-1)[sole]
+            reach = np.linalg.norm(verts, axis=-1).max() + WRIST_STANDOFF + ComposeConfig().regrasp_dist
+            assert d.max() < reach + 0.02
 
 
 def test_compose_deterministic_and_idle(library):
