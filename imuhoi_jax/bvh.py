@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from . import body
+from .synth_motion import min_rot, rot_axis
 
 __all__ = ["BVHError", "BVHClip", "read_bvh", "write_bvh", "bvh_forward_kinematics", "SKELETONS",
            "detect_skeleton", "load_joint_map", "retarget", "smpl_clip"]
@@ -185,7 +186,7 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
             if t == "JOINT":
                 joint(idx, ln)
             elif t == "End":
-                eln = expect("Site")
+                expect("Site")
                 ename = f"{name}_end"
                 names.append(ename)
                 parents.append(idx)
@@ -352,16 +353,7 @@ def local_transforms(clip: BVHClip, frames=None):
 def bvh_forward_kinematics(clip: BVHClip, frames=None):
     """World rotations and positions of every joint (End Sites included), file units and axes.
     -> (global_rot (F, J, 3, 3), positions (F, J, 3))."""
-    rot, trans = local_transforms(clip, frames)
-    G = np.empty_like(rot)
-    P = np.empty_like(trans)
-    for j, p in enumerate(clip.parents):
-        if p < 0:
-            G[:, j], P[:, j] = rot[:, j], trans[:, j]
-        else:
-            G[:, j] = G[:, p] @ rot[:, j]
-            P[:, j] = P[:, p] + np.einsum("fij,fj->fi", G[:, p], trans[:, j])
-    return G, P
+    return _fk_from_local(clip, *local_transforms(clip, frames))
 
 
 # ----------------------------------------------------------------------------------- joint maps
@@ -556,23 +548,6 @@ def _axis_to_y(u) -> np.ndarray:
     return np.eye(3) + K + K @ K  # sin 90 = 1, 1 - cos 90 = 1
 
 
-def _yaw(theta) -> np.ndarray:
-    c, s = math.cos(theta), math.sin(theta)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _min_rot(u, v):
-    """Smallest rotation taking directions u to v, (..., 3) -> (..., 3, 3)."""
-    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
-    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
-    w = np.cross(u, v)
-    c = np.sum(u * v, -1)[..., None, None]
-    K = np.zeros(u.shape[:-1] + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
-    K = K - np.swapaxes(K, -1, -2)
-    return np.eye(3) + K + K @ K / np.maximum(1.0 + c, 1e-9)
-
-
 def _kabsch(A, B, w):
     """Rotation R minimising sum_k w_k |R a_k - b_k|^2. A, B: (F, K, 3); w: (K,) -> (F, 3, 3)."""
     H = np.einsum("k,fki,fkj->fij", w, B, A)
@@ -605,7 +580,7 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
     fps, ``fk_err_max_m``: the largest distance between SMPL FK and the BVH's own joints on the
     output frames).
     """
-    from .convert.common import Resampler, forward_kinematics_np
+    from .convert.common import Resampler, forward_kinematics_np, orthonormalize
 
     if not fps > 0:
         raise BVHError(f"{clip.path}:1: output fps must be > 0, found {fps}")
@@ -651,7 +626,7 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
     Gr = np.einsum("ij,tjk->tik", C, Gr)
     # canonical facing of the rest: left hip at +X, so the body faces +Z
     lr = Pr[idx[1]] - Pr[idx[2]]
-    W = _yaw(math.atan2(lr[2], lr[0]))  # W @ lr has z = 0, x > 0
+    W = rot_axis(1, math.atan2(lr[2], lr[0]))  # W @ lr has z = 0, x > 0
     Pr_c = Pr @ W.T
     Gs = G[:, idx] @ np.swapaxes(Gr[idx], -1, -2) @ W.T  # (T, 24, 3, 3) SMPL global rotations
     Pm = P[:, idx]  # (T, 24, 3) the mapped BVH joints
@@ -672,7 +647,7 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
             # a link that bends inside: the rest direction, the clip's median length
             L = np.median(np.linalg.norm(B[:, 0], axis=-1))
             offsets[cs[0]] *= L / np.linalg.norm(offsets[cs[0]])
-            Cr = _min_rot(A[:, 0], B[:, 0])
+            Cr = min_rot(A[:, 0], B[:, 0])
         else:
             w = np.linalg.norm(offsets[cs], axis=-1)
             Cr = _kabsch(A, B, w / w.sum())
@@ -681,7 +656,7 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
     pose[:, 0] = Gs[:, 0]
     for j in range(1, 24):
         pose[:, j] = np.swapaxes(Gs[:, body.SMPL_PARENTS[j]], -1, -2) @ Gs[:, j]
-    pose = _orthonormalize(pose)
+    pose = orthonormalize(pose)
 
     root = Pm[:, 0].copy()
     if floor:
@@ -716,13 +691,6 @@ def _fk_from_local(clip: BVHClip, rot, trans):
             G[:, j] = G[:, p] @ rot[:, j]
             P[:, j] = P[:, p] + np.einsum("fij,fj->fi", G[:, p], trans[:, j])
     return G, P
-
-
-def _orthonormalize(R):
-    U, _, Vt = np.linalg.svd(R)
-    d = np.sign(np.linalg.det(U @ Vt))
-    U[..., :, 2] *= d[..., None]
-    return U @ Vt
 
 
 def smpl_clip(offsets, pose, root, fps: float, order: str = "ZXY", names=body.JOINT_NAMES) -> BVHClip:

@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from . import body, objects
-from .bvh import _min_rot
+from .synth_motion import min_rot, rot_axis, two_bone_ik
 from .objects import OBJECTS
 
 ONE_HAND = ("box_small", "bottle", "box_medium", "bucket", "bat", "racket", "broom")
@@ -76,11 +76,6 @@ class ComposeConfig:
         if unknown:
             raise ValueError(f"ComposeConfig: unknown fields {sorted(unknown)}")
         return cls(**d)
-
-
-def _yaw(psi):
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 @functools.lru_cache(maxsize=None)
@@ -150,7 +145,7 @@ def _one_hand_grasp(spec):
 
 def _rest_pose_for_grasp(sc: _Scene, spec, verts, hand, a, grasp):
     """Object resting upright with the hand's wrist at its grasp at frame a. -> (c, R) or None."""
-    R0 = _yaw(sc.rng.uniform(-np.pi, np.pi))
+    R0 = rot_axis(1, sc.rng.uniform(-np.pi, np.pi))
     c = sc.W[a, hand] - R0 @ spec.wrist_point(grasp)
     low = _lowest(verts, R0, c)
     if low < -0.01:
@@ -328,7 +323,7 @@ def _place_away(sc: _Scene, spec, verts):
         p = root[0] + r * np.array([math.cos(ang), 0.0, math.sin(ang)])
         if np.min(np.linalg.norm((root - p)[:, [0, 2]], axis=-1)) > spec.size_hint + 0.5:
             break
-    R0 = _yaw(sc.rng.uniform(-np.pi, np.pi))
+    R0 = rot_axis(1, sc.rng.uniform(-np.pi, np.pi))
     h = 0.0 if sc.rng.random() < 0.5 else sc.rng.uniform(0.4, 1.0)
     c = np.array([p[0], 0.0, p[2]])
     c[1] = h - _lowest(verts, R0, c)
@@ -338,8 +333,6 @@ def _place_away(sc: _Scene, spec, verts):
 def _reach_down(sc: _Scene, hand, a, drop) -> bool:
     """Two-bone arm IK: the wrist reaches ``drop`` m lower around frame a (a bump over +-0.4 s).
     Rewrites the clip's arm rotations in place (sc.clip, sc.G, sc.J, sc.W, sc.RH). -> success."""
-    from .synth_motion import two_bone_ik
-
     sh, el, wr = (16, 18, 20) if hand == 0 else (17, 19, 21)
     n = sc.sec(0.4)
     lo, hi = max(0, a - n), min(sc.T, a + n + 1)
@@ -357,10 +350,10 @@ def _reach_down(sc: _Scene, hand, a, drop) -> bool:
         e_new = two_bone_ik(S, target, l1, l2, pole)[0]
         # rotate the upper arm so the elbow moves to e_new, then the forearm to the target
         Gs, Ge = sc.G[t, sh], sc.G[t, el]
-        R1 = _min_rot((E - S)[None], (e_new - S)[None])[0]
+        R1 = min_rot((E - S)[None], (e_new - S)[None])[0]
         Gs_new = R1 @ Gs
         Ge_tmp = R1 @ Ge
-        R2 = _min_rot((Ge_tmp @ sc.clip.offsets[wr])[None], (target - e_new)[None])[0]
+        R2 = min_rot((Ge_tmp @ sc.clip.offsets[wr])[None], (target - e_new)[None])[0]
         Ge_new = R2 @ Ge_tmp
         Gpar = sc.G[t, body.SMPL_PARENTS[sh]]
         pose[t, sh] = Gpar.T @ Gs_new

@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -109,8 +108,9 @@ def mirror(c: Clip) -> Clip:
 
 def rotate_heading(c: Clip, yaw: float) -> Clip:
     """The whole motion turned by ``yaw`` (rad) about +Y through the origin."""
-    co, si = math.cos(yaw), math.sin(yaw)
-    R = np.array([[co, 0.0, si], [0.0, 1.0, 0.0], [-si, 0.0, co]])
+    from .synth_motion import rot_axis
+
+    R = rot_axis(1, yaw)
     pose = c.pose.copy()
     pose[:, 0] = R @ pose[:, 0]
     return c.replace(pose=pose, root=c.root @ R.T)
