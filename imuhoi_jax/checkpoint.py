@@ -1,8 +1,9 @@
 """Checkpoints: training state (orbax ``CheckpointManager``) and shipped weights.
 
 Training state, in ``<workdir>/checkpoints/<stage>/<step>/``: ``state`` (params, optimizer state,
-step, RNG key data) restored against an *abstract target* built from the current config, and
-``meta`` (JSON: data-sampler position, stage, the config, a per-leaf checksum). orbax writes each
+step, RNG key data, packed into one flat array per dtype) restored against an *abstract target*
+built from the current config, and ``meta`` (JSON: data-sampler position, stage, the packed
+layout, a per-leaf checksum). orbax writes each
 step into a temporary folder and renames it when complete, so a kill mid-save leaves the previous
 step intact. ``config.json`` is written beside the checkpoints.
 
@@ -159,12 +160,53 @@ def load_weights(directory):
 
 
 # --------------------------------------------------------------------------- training state
+def _layout(tree) -> list:
+    """[[path, dtype, shape], ...] of every leaf of ``tree`` (arrays or ShapeDtypeStruct), in
+    flattening order."""
+    return [[jax.tree_util.keystr(p), np.dtype(a.dtype).name, list(a.shape)]
+            for p, a in jax.tree_util.tree_flatten_with_path(tree)[0]]  # fmt: skip
+
+
+def _host(x):
+    """One array -> numpy, from this process's own copy (replicated multi-process arrays too)."""
+    if isinstance(x, jax.Array) and not x.is_fully_addressable:
+        x = x.addressable_data(0)
+    return np.asarray(x)
+
+
+def _pack(leaves) -> dict:
+    """-> {dtype name: 1-D array}: the leaves' values concatenated per dtype, in order."""
+    groups = {}
+    for a in leaves:
+        groups.setdefault(a.dtype.name, []).append(a.ravel())
+    return {k: np.concatenate(v) for k, v in groups.items()}
+
+
+def _unpack(packed: dict, layout: list) -> list:
+    """Inverse of ``_pack`` for the leaves described by ``layout``. -> list of numpy arrays."""
+    offsets = dict.fromkeys(packed, 0)
+    out = []
+    for _, dtype, shape in layout:
+        n = int(np.prod(shape, dtype=np.int64))
+        out.append(packed[dtype][offsets[dtype] : offsets[dtype] + n].reshape(shape))
+        offsets[dtype] += n
+    return out
+
+
 class TrainCheckpointer:
     """orbax CheckpointManager over one training stage's state.
 
     state: pytree of arrays (params, opt_state, step, rng); meta: JSON-able dict (sampler position,
     losses, ...). ``restore`` needs an abstract target (``jax.eval_shape`` of the fresh state).
+
+    The state is stored *packed*: its leaves concatenated into one flat array per dtype, with
+    their paths, dtypes and shapes (``layout``) in the meta. orbax's cost is per array (about
+    1.5 ms each on 2 CPU cores), and a training state has hundreds of small leaves: a packed save
+    or restore of the tiny test model's 797-leaf state takes a few tens of ms instead of 1.3-1.6 s.
+    Checkpoints written leaf by leaf (before the packed format) still restore.
     """
+
+    FORMAT = "packed-v1"
 
     def __init__(self, directory, max_to_keep: int = 2):
         ocp = _ocp()
@@ -177,27 +219,63 @@ class TrainCheckpointer:
 
     def save(self, step: int, state, meta: dict):
         ocp = _ocp()
-        meta = dict(meta, checksums=tree_checksums(state))
-        self.manager.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta)), force=True)
+        leaves = [_host(x) for x in jax.tree.leaves(state)]
+        meta = dict(meta, checksums=tree_checksums(state), format=self.FORMAT, layout=_layout(state))
+        self.manager.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave(_pack(leaves)),
+                                                             meta=ocp.args.JsonSave(meta)), force=True)  # fmt: skip
         self.manager.wait_until_finished()
 
     def restore(self, abstract_state, step: int | None = None):
-        """-> (state, meta) of ``step`` (default: latest), or None when there is no checkpoint."""
+        """-> (state, meta) of ``step`` (default: latest), or None when there is no checkpoint.
+        The state's arrays take the abstract leaves' shardings where they have one."""
         ocp = _ocp()
         step = self.latest_step() if step is None else step
         if step is None:
             return None
         where = f"{self.directory}/{step}"
+        prefix = f"{where}: cannot restore training state (corrupt, truncated, or saved with another config)"
         try:
-            r = self.manager.restore(
-                step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state), meta=ocp.args.JsonRestore())
-            )
+            meta = dict(self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
+            if meta.get("format") == self.FORMAT:
+                state = self._restore_packed(step, abstract_state, meta, prefix)
+            else:  # written leaf by leaf
+                state = self.manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state))).state
+        except CheckpointError:
+            raise
         except Exception as e:
             _silence_orphaned_reads()
-            raise CheckpointError(f"{where}: cannot restore training state (corrupt, truncated, or saved with another config): {type(e).__name__}: {e}") from e
-        meta = dict(r.meta)
-        _verify_checksums(r.state, meta.pop("checksums", {}), where)
-        return r.state, meta
+            raise CheckpointError(f"{prefix}: {type(e).__name__}: {e}") from e
+        for k in ("format", "layout"):
+            meta.pop(k, None)
+        _verify_checksums(state, meta.pop("checksums", {}), where)
+        return state, meta
+
+    def _restore_packed(self, step, abstract_state, meta, prefix):
+        ocp = _ocp()
+        want, saved = _layout(abstract_state), meta["layout"]
+        if want != saved:
+            say = lambda x: f"{x[0]} {x[1]} {tuple(x[2])}" if x else "no such leaf"  # noqa: E731
+            w, v = next((w, v) for w, v in zip(want + [None] * len(saved), saved + [None] * len(want)) if w != v)
+            raise CheckpointError(f"{prefix}: saved {say(v)}, this run expects {say(w)} "
+                                  f"({len(saved)} leaves saved, {len(want)} expected)")  # fmt: skip
+        sizes = {}
+        for _, dtype, shape in want:
+            sizes[dtype] = sizes.get(dtype, 0) + int(np.prod(shape, dtype=np.int64))
+        target = {k: np.zeros(n, np.dtype(k)) for k, n in sizes.items()}
+        packed = self.manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))).state
+        packed = {k: np.asarray(v) for k, v in packed.items()}
+        bad = [k for k in target if packed.get(k) is None or packed[k].shape != target[k].shape]
+        if bad:
+            raise CheckpointError(f"{prefix}: the packed {bad[0]} array has the wrong size")
+        abstract_leaves, treedef = jax.tree.flatten(abstract_state)
+
+        def place(x, a):
+            sh = getattr(a, "sharding", None)
+            if isinstance(sh, jax.sharding.NamedSharding):
+                return jax.make_array_from_callback(x.shape, sh, lambda idx: x[idx])
+            return jax.numpy.asarray(x)
+
+        return treedef.unflatten([place(x, a) for x, a in zip(_unpack(packed, want), abstract_leaves)])
 
     def close(self):
         self.manager.close()

@@ -10,14 +10,34 @@ leaves the numbers equal to float32 rounding (every assertion keeps its toleranc
 ``make test`` spreads the test files over 2 processes (pytest-xdist, ``--dist loadfile``: the tests
 of one file share a process, so its module-scoped fixtures and compiled programs are built once).
 Tests marked ``slow`` (training runs) are part of it; ``-m 'not slow'`` skips them locally.
+
+The session shares one persistent XLA compilation cache (a temporary folder, removed at the end,
+handed to the xdist workers and every subprocess through ``JAX_COMPILATION_CACHE_DIR``): the CLI
+tests' subprocesses and the distributed tests' workers compile many programs that another process
+of the session already compiled. The cache stores executables, never results, so every test
+still computes what it asserts. A cache you export yourself is used and kept;
+``IMUHOI_TEST_NO_CACHE=1`` compiles everything afresh.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 
 if not os.environ.get("IMUHOI_TEST_FULL_XLA"):
     os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+
+# one cache for the whole session: the first process to get here (the xdist controller, or
+# pytest itself without xdist) makes the folder; the workers and subprocesses inherit the variable
+_OWN_CACHE = None
+if not os.environ.get("IMUHOI_TEST_NO_CACHE") and not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    _OWN_CACHE = tempfile.mkdtemp(prefix="imuhoi-test-xla-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_CACHE
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
+    # a size bound makes jax lock the folder (filelock) around reads and writes: processes of the
+    # session write and read the same entries concurrently
+    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(8 << 30))
 
 import jax  # noqa: E402
 
@@ -27,6 +47,11 @@ jax.config.update("jax_disable_most_optimizations", os.environ.get("JAX_DISABLE_
 # the end (longest-processing-time-first); the order inside a file is unchanged.
 LONGEST_FIRST = ("test_train.py", "test_baselines.py", "test_model.py", "test_convert_omomo.py", "test_evaluate.py",
                  "test_geometry.py", "test_body_model.py", "test_metrics.py")  # fmt: skip
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE is not None and not hasattr(config, "workerinput"):  # the process that made it
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(session, config, items):

@@ -44,6 +44,48 @@ def test_mismatched_shapes_are_an_error(tmp_path):
         ck.restore(abstract)
 
 
+def test_mismatch_names_the_leaf_and_both_shapes(tmp_path):
+    ck = TrainCheckpointer(tmp_path / "ck")
+    ck.save(1, toy_state(), {})
+    abstract = jax.eval_shape(toy_state)
+    abstract["params"]["stage1"]["w"] = jax.ShapeDtypeStruct((3, 2), jnp.float32)
+    with pytest.raises(CheckpointError, match=r"saved \['params'\]\['stage1'\]\['w'\] float32 \(2, 3\), this run expects .* float32 \(3, 2\)"):
+        ck.restore(abstract)
+    abstract = jax.eval_shape(toy_state)
+    abstract["extra"] = jax.ShapeDtypeStruct((1,), jnp.float32)
+    with pytest.raises(CheckpointError, match="cannot restore"):
+        ck.restore(abstract)
+
+
+def test_state_is_packed_and_leaf_by_leaf_checkpoints_still_restore(tmp_path):
+    """The packed format holds one array per dtype; a checkpoint written leaf by leaf (the format
+    before it) restores to the same state through the same call."""
+    import orbax.checkpoint as ocp
+
+    from imuhoi_jax.checkpoint import tree_checksums
+
+    state = toy_state()
+    ck = TrainCheckpointer(tmp_path / "packed")
+    ck.save(3, state, {"sampler": {"position": 1}})
+    packed = ck.manager.restore(3, args=ocp.args.Composite(state=ocp.args.StandardRestore())).state
+    assert sorted(packed) == ["float32", "int32", "uint32"]
+    assert packed["float32"].size == sum(np.size(x) for x in jax.tree.leaves(state) if x.dtype == jnp.float32)
+
+    legacy = ocp.CheckpointManager(tmp_path / "legacy", options=ocp.CheckpointManagerOptions(create=True))
+    legacy.save(3, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(
+        {"sampler": {"position": 1}, "checksums": tree_checksums(state)})))  # fmt: skip
+    legacy.wait_until_finished()
+    legacy.close()
+    abstract = jax.eval_shape(toy_state)
+    for folder in ("packed", "legacy"):
+        restored, meta = TrainCheckpointer(tmp_path / folder).restore(abstract)
+        assert meta == {"sampler": {"position": 1}}
+        assert jax.tree.structure(restored) == jax.tree.structure(state)
+        for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(restored)):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+            assert np.asarray(a).dtype == np.asarray(b).dtype
+
+
 def _corrupt_largest_file(folder):
     files = [os.path.join(r, f) for r, _, fs in os.walk(folder) for f in fs]
     big = max(files, key=os.path.getsize)

@@ -107,7 +107,8 @@ def test_corrupt_checkpoint_is_an_error_not_a_restart(curriculum, tmp_path):
     cfg, work, _ = curriculum
     shutil.copytree(work, tmp_path / "w")
     ck = tmp_path / "w" / "checkpoints" / "joint"
-    files = [p for p in ck.rglob("*") if p.is_file() and "state" in p.parts]
+    latest = max((p for p in ck.iterdir() if p.name.isdigit()), key=lambda p: int(p.name))  # the one resume reads
+    files = [p for p in latest.rglob("*") if p.is_file() and "state" in p.parts]
     big = max(files, key=lambda p: p.stat().st_size)
     big.write_bytes(big.read_bytes()[: big.stat().st_size // 3])
     with pytest.raises(CheckpointError):
