@@ -362,19 +362,47 @@ def stage_losses(params, mcfg, tcfg: TrainConfig, stage: str, batch, key):
             terms.update(stage3_terms(s3, body["joints_rel"], body["root"], batch, mask, vmask, fps))
         return sum(_weight(w, k) * v for k, v in terms.items()), terms
 
-    if stage == "1":
-        terms.update(stage1_terms(run1(x, init), mcfg, tcfg, batch, mask, vmask))
-    if stage in ("2", "joint"):
-        s2, root = run2(x, init)
-        terms.update(stage2_terms(s2, root, batch, mask, vmask, fps))
-    if stage in ("3", "joint"):
-        s1 = jax.tree.map(jax.lax.stop_gradient, run1(x, init))
-        if stage == "3":
-            s2, root = jax.tree.map(jax.lax.stop_gradient, run2(x, init))
-        s3 = jax.vmap(lambda x, i, a, j, r: M.run_stage3(params, mcfg, x, i, a, j, r))(x, init, s1, s2["joints_rel"], root)
-        terms.update(stage3_terms(s3, s2["joints_rel"], root, batch, mask, vmask, fps))
+    groups = _main_terms(params, mcfg, tcfg, STAGE_GROUPS[stage], x, init, batch, mask, vmask)
+    terms = {k: v for g in groups.values() for k, v in g.items()}
     total = sum(w[k] * v for k, v in terms.items())
     return total, terms
+
+
+# the loss-term groups ("1": Stage I terms, "2": Stage II, "3": Stage III) each stage trains on
+STAGE_GROUPS = {"1": ("1",), "2": ("2",), "3": ("3",), "joint": ("2", "3")}
+
+
+def _main_terms(params, mcfg, tcfg, groups, x, init, batch, mask, vmask) -> dict:
+    """The main model's loss terms of ``groups`` (a subset of "1", "2", "3"). -> {group: {term: value}}.
+
+    Stage III always sees Stage I without gradient; it sees Stage II with gradient only when
+    group "2" is trained with it (the joint stage)."""
+    from . import model as M
+
+    fps = mcfg.fps
+    out = {}
+    s1 = jax.vmap(lambda x, i: M.run_stage1(params, mcfg, x, i))(x, init) if {"1", "3"} & set(groups) else None
+    if "1" in groups:
+        out["1"] = stage1_terms(s1, mcfg, tcfg, batch, mask, vmask)
+    if {"2", "3"} & set(groups):
+        s2, root = jax.vmap(lambda x, i: M.run_stage2(params, mcfg, x, i))(x, init)
+    if "2" in groups:
+        out["2"] = stage2_terms(s2, root, batch, mask, vmask, fps)
+    if "3" in groups:
+        if "2" not in groups:
+            s2, root = jax.tree.map(jax.lax.stop_gradient, (s2, root))
+        s3 = jax.vmap(lambda x, i, a, j, r: M.run_stage3(params, mcfg, x, i, a, j, r))(
+            x, init, jax.tree.map(jax.lax.stop_gradient, s1), s2["joints_rel"], root)  # fmt: skip
+        out["3"] = stage3_terms(s3, s2["joints_rel"], root, batch, mask, vmask, fps)
+    return out
+
+
+def validation_terms(params, mcfg, tcfg: TrainConfig, batch) -> dict:
+    """Every loss-term group of the main model on one batch, without augmentation (the validation
+    of all four stages, from one program). -> {"1" | "2" | "3": {term: value}}."""
+    x, init = window_model_inputs(mcfg, batch)
+    mask = batch["mask"]
+    return _main_terms(params, mcfg, tcfg, ("1", "2", "3"), x, init, batch, mask, mask.at[:, 0].set(False))
 
 
 # ------------------------------------------------------------------------------ the loop
@@ -471,13 +499,15 @@ def _load_data(tcfg: TrainConfig, workdir: Path, progress: bool, cache_mb: float
 
 @functools.lru_cache(maxsize=16)
 def _stage_fns(mcfg, tcfg_json: str, stage: str, mesh=None, val_sharded: bool = False):
-    """(tx, jitted train step, jitted validation loss) of one stage, cached so that a process that
-    trains the same config twice (resume after a kill, tests) compiles each stage once.
+    """(tx, jitted train step, validation loss ``val_fn(params, batch) -> float``) of one stage,
+    cached so that a process that trains the same config twice (resume after a kill, tests)
+    compiles each stage once; the main model's stages share one validation program.
 
     mesh: None (plain jit) or the data mesh: the state is replicated, the batch sharded along the
     mesh (the validation batch too when ``val_sharded``, else replicated)."""
     import optax
 
+    from . import model as M
     from .baselines.common import STAGES as BASELINE_TRAINABLE
 
     tcfg = TrainConfig.from_dict(json.loads(tcfg_json))
@@ -502,14 +532,37 @@ def _stage_fns(mcfg, tcfg_json: str, stage: str, mesh=None, val_sharded: bool = 
         new = dict(state, params=params, opt_state=opt_state, step=state["step"] + 1, rng=jax.random.key_data(key))
         return new, loss, terms
 
-    def val(params, batch):
-        return stage_losses(params, mcfg, tcfg, stage, batch, None)[0]
+    opts = M.compiler_options()
+    step_fn = _jit_sharded(step, mesh, True, opts)
+    if isinstance(mcfg, M.ModelConfig):  # one validation program for all four stages
+        terms_fn = _validation_program(mcfg, tcfg_json, mesh, val_sharded)
+        w = tcfg.weights
 
+        def val_fn(params, batch):
+            groups = terms_fn(params, batch)
+            return float(sum(w[k] * float(D.to_host(v)) for g in STAGE_GROUPS[stage] for k, v in groups[g].items()))
+    else:
+        val = lambda params, batch: stage_losses(params, mcfg, tcfg, stage, batch, None)[0]  # noqa: E731
+        val_jit = _jit_sharded(val, mesh, val_sharded, opts)
+        val_fn = lambda params, batch: float(D.to_host(val_jit(params, batch)))  # noqa: E731
+    return tx, step_fn, val_fn
+
+
+def _jit_sharded(f, mesh, batch_sharded: bool, opts):
+    """jit of ``f(params, batch)``: plain, or with replicated params and a sharded (or replicated) batch."""
     if mesh is None:
-        return tx, jax.jit(step), jax.jit(val)
+        return jax.jit(f, compiler_options=opts)
     repl, data = D.replicated(mesh), D.batch_sharding(mesh)
-    return (tx, jax.jit(step, in_shardings=(repl, data), out_shardings=repl),
-            jax.jit(val, in_shardings=(repl, data if val_sharded else repl), out_shardings=repl))
+    return jax.jit(f, in_shardings=(repl, data if batch_sharded else repl), out_shardings=repl, compiler_options=opts)
+
+
+@functools.lru_cache(maxsize=8)
+def _validation_program(mcfg, tcfg_json: str, mesh=None, val_sharded: bool = False):
+    """Jitted ``validation_terms`` of one training config, shared by the four stages."""
+    from . import model as M
+
+    tcfg = TrainConfig.from_dict(json.loads(tcfg_json))
+    return _jit_sharded(lambda p, b: validation_terms(p, mcfg, tcfg, b), mesh, val_sharded, M.compiler_options())
 
 
 @functools.lru_cache(maxsize=8)
@@ -673,7 +726,7 @@ def train(config: TrainConfig, workdir, stages=None, resume: bool = False, progr
                                       "time_s": round(time.time() - t0, 2)})  # fmt: skip
                         bar.set_postfix(loss=f"{loss_v:.4g}")
                     if s % config.val_every == 0 or s == n_steps:
-                        vl = float(np.mean([float(host(val_fn(state["params"], b))) for b in val_input]))
+                        vl = float(np.mean([val_fn(state["params"], b) for b in val_input]))
                         log(workdir, {"kind": "val", "stage": stage, "step": s, "loss": vl})
                         if vl < float(host(state["best_val"])):
                             best_val = jnp.array(vl, jnp.float32) if mesh is None else D.replicate(mesh, np.float32(vl))

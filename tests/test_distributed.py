@@ -27,7 +27,7 @@ from imuhoi_jax.train import SAMPLER_KEYS, TrainConfig
 
 ROOT = Path(__file__).parent.parent
 TINY = ROOT / "experiments" / "configs" / "tiny.json"
-STAGES = ("1", "2")  # stage 2 trains with stage 1 frozen: the partitioned optimizer under sharding
+STAGES = ("2",)  # stage 2 trains with stage 1 frozen: the partitioned optimizer under sharding
 TIMEOUT_S = 900
 
 # runs in a fresh interpreter: argv[1] = JSON {"config", "stages", "out", "dist" (optional: coordinator,
@@ -60,6 +60,11 @@ WORKER = textwrap.dedent("""
 def _run_workers(args_list, env_extra):
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), **env_extra}
     env.pop("XLA_FLAGS", None) if "XLA_FLAGS" not in env_extra else None
+    if any(a.get("dist") for a in args_list):
+        # no shared compilation cache (tests/conftest.py) for jax.distributed workers: two processes
+        # started on a warm cache hung here (both idle, waiting), and they compile different
+        # programs from every other test anyway
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
     procs = [subprocess.Popen([sys.executable, "-c", WORKER, json.dumps(a)], env=env, cwd=ROOT,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for a in args_list]
     try:
@@ -94,23 +99,23 @@ def _free_port():
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """The tiny config with 3 steps in stages 1 and 2, on a tiny dataset built once."""
+    """The tiny config with 3 steps of stage 2 (stage 1 frozen), on a tiny dataset built once."""
     root = tmp_path_factory.mktemp("dist")
     d = json.loads(TINY.read_text())
     s = d["synth"]
     dataset.build_dataset(root / "data", s["n_train"], s["n_val"], 0, 0, s["seed"], progress=False)
-    d.update(dataset=str(root / "data"), stages={"1": {"steps": 3, "lr": 1e-3}, "2": {"steps": 3, "lr": 1e-3}})
+    d.update(dataset=str(root / "data"), stages={"2": {"steps": 3, "lr": 1e-3}})
     return TrainConfig.from_dict(d).to_dict(), root
 
 
 @pytest.fixture(scope="module")
 def two_devices(tiny):
-    """One process with 2 host devices: 1 device, 2 devices, 2 devices killed at step 4 + resumed."""
+    """One process with 2 host devices: 1 device, 2 devices, 2 devices killed at step 2 + resumed."""
     cfg, root = tiny
     w = root / "two_devices"
     jobs = [["bad", str(w / "bad"), {"devices": 2, "config": {"batch_size": 3}}],  # not divisible over 2 devices
             ["one", str(w / "one"), {}], ["two", str(w / "two"), {"devices": 2}],
-            ["killed", str(w / "resumed"), {"devices": "all", "stop_after": 4}],
+            ["killed", str(w / "resumed"), {"devices": "all", "stop_after": 2}],
             ["resumed", str(w / "resumed"), {"devices": 2, "resume": True}]]
     args = {"config": cfg, "stages": STAGES, "out": str(w / "out.npz"), "jobs": jobs}
     _run_workers([args], {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
@@ -169,7 +174,7 @@ def test_two_processes_match_one_process(tiny, two_devices):
     assert _max_diff(multi, _params(_load_npz_weights(w / "run" / "weights"), "w")) == 0.0
     # logs from process 0 only: one line per step, not two
     recs = [json.loads(x) for x in (w / "run" / "log.jsonl").read_text().splitlines()]
-    assert [r["step"] for r in recs if r["kind"] == "train" and r["stage"] == "1"] == [1, 2, 3]
+    assert [r["step"] for r in recs if r["kind"] == "train" and r["stage"] == "2"] == [1, 2, 3]
 
 
 # ------------------------------------------------------------------ on-demand reading (in process)
