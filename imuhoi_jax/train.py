@@ -330,7 +330,6 @@ def stage_losses(params, mcfg, tcfg: TrainConfig, stage: str, batch, key):
     terms = {}
 
     run1 = jax.vmap(lambda x, i: M.run_stage1(params, mc, x, i))
-    run2 = jax.vmap(lambda x, i: M.run_stage2(params, mc, x, i))
 
     if baseline:
         from .baselines import pipeline as BP
@@ -532,8 +531,9 @@ def _stage_fns(mcfg, tcfg_json: str, stage: str, mesh=None, val_sharded: bool = 
         new = dict(state, params=params, opt_state=opt_state, step=state["step"] + 1, rng=jax.random.key_data(key))
         return new, loss, terms
 
-    opts = M.compiler_options()
-    step_fn = _jit_sharded(step, mesh, True, opts)
+    # model.compiler_options() measured no faster for this step (B = 6 x 120 frames, default
+    # sizes: 424 / 333 ms with them, 423 / 303 ms without), so it keeps XLA's defaults
+    step_fn = _jit_sharded(step, mesh, True)
     if isinstance(mcfg, M.ModelConfig):  # one validation program for all four stages
         terms_fn = _validation_program(mcfg, tcfg_json, mesh, val_sharded)
         w = tcfg.weights
@@ -543,26 +543,24 @@ def _stage_fns(mcfg, tcfg_json: str, stage: str, mesh=None, val_sharded: bool = 
             return float(sum(w[k] * float(D.to_host(v)) for g in STAGE_GROUPS[stage] for k, v in groups[g].items()))
     else:
         val = lambda params, batch: stage_losses(params, mcfg, tcfg, stage, batch, None)[0]  # noqa: E731
-        val_jit = _jit_sharded(val, mesh, val_sharded, opts)
+        val_jit = _jit_sharded(val, mesh, val_sharded)
         val_fn = lambda params, batch: float(D.to_host(val_jit(params, batch)))  # noqa: E731
     return tx, step_fn, val_fn
 
 
-def _jit_sharded(f, mesh, batch_sharded: bool, opts):
+def _jit_sharded(f, mesh, batch_sharded: bool):
     """jit of ``f(params, batch)``: plain, or with replicated params and a sharded (or replicated) batch."""
     if mesh is None:
-        return jax.jit(f, compiler_options=opts)
+        return jax.jit(f)
     repl, data = D.replicated(mesh), D.batch_sharding(mesh)
-    return jax.jit(f, in_shardings=(repl, data if batch_sharded else repl), out_shardings=repl, compiler_options=opts)
+    return jax.jit(f, in_shardings=(repl, data if batch_sharded else repl), out_shardings=repl)
 
 
 @functools.lru_cache(maxsize=8)
 def _validation_program(mcfg, tcfg_json: str, mesh=None, val_sharded: bool = False):
     """Jitted ``validation_terms`` of one training config, shared by the four stages."""
-    from . import model as M
-
     tcfg = TrainConfig.from_dict(json.loads(tcfg_json))
-    return _jit_sharded(lambda p, b: validation_terms(p, mcfg, tcfg, b), mesh, val_sharded, M.compiler_options())
+    return _jit_sharded(lambda p, b: validation_terms(p, mcfg, tcfg, b), mesh, val_sharded)
 
 
 @functools.lru_cache(maxsize=8)

@@ -128,3 +128,22 @@ def test_beta_tau_fixed_unless_learnable(curriculum):
     _, _, after = curriculum
     for stage in ("3", "joint"):
         assert float(after[stage]["stage3"]["beta"]) == 5.0 and float(after[stage]["stage3"]["tau"]) == 5.0
+
+
+@pytest.mark.slow  # a tiny curriculum: 4 stages compiled and trained
+def test_shared_validation_program_gives_each_stage_its_loss(curriculum):
+    """The one validation program (every loss group) summed per stage equals the stage's own loss
+    (``stage_losses`` without augmentation), for the Stage I group and the joint stage's groups."""
+    from imuhoi_jax import dataset
+    from imuhoi_jax.train import SAMPLER_KEYS, _stage_fns, _strip, stage_losses
+
+    cfg, work, after = curriculum
+    mcfg = cfg.network_config()
+    batch = _strip(dataset.WindowSampler(dataset.load_split(work / "data", "val"), 2, cfg.window, seed=1,
+                                         keys=SAMPLER_KEYS, shuffle=False).next_batch())  # fmt: skip
+    cfg_json = json.dumps(cfg.to_dict(), sort_keys=True)
+    params = after["joint"]
+    for stage in ("1", "joint"):
+        shared = _stage_fns(mcfg, cfg_json, stage)[2](params, batch)
+        own = float(jax.jit(lambda p, b: stage_losses(p, mcfg, cfg, stage, b, None)[0])(params, batch))
+        assert shared == pytest.approx(own, rel=1e-6), stage
