@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -46,9 +47,18 @@ Frame Time: 0.5
 """
 
 
-def _project_fk(r):
-    """Joints of a retarget result by the package's JAX FK (independent of bvh.py's numpy FK)."""
-    return np.asarray(body.forward_kinematics(r["offsets"], r["pose"], r["root"])[1], np.float64)
+_FK = jax.jit(lambda off, pose, root: body.forward_kinematics(off, pose, root)[1])
+
+
+def _project_fk(r, bucket=1024):
+    """Joints of a retarget result by the package's JAX FK (independent of bvh.py's numpy FK),
+    jitted once per ``bucket`` of frames (clips are padded with identity frames) instead of
+    compiling its operations for every clip length."""
+    T = len(r["pose"])
+    n = -(-T // bucket) * bucket
+    pose = np.concatenate([r["pose"], np.broadcast_to(np.eye(3), (n - T, 24, 3, 3))])
+    root = np.concatenate([r["root"], np.zeros((n - T, 3))])
+    return np.asarray(_FK(r["offsets"], pose, root), np.float64)[:T]
 
 
 def _bvh_joints(clip, r, fps=30.0):
