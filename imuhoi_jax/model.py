@@ -9,7 +9,8 @@
     carry = init_carry(params, cfg, init)                  # streaming: same numbers as run
     carry, o = jax.jit(step, static_argnums=1)(params, cfg, carry, frame)   # frame: inputs.Frame
     f = make_step(params, cfg); carry, o = f(carry, frame)  # deployment: params baked in, 2-3x faster
-    f = jit_run(cfg); out = f(params, xb, ib)               # batched run with the tuned XLA options
+    f = jit_run(cfg); out = f(params, xb, ib)               # batched run with the tuned XLA options,
+                                                           # split over the CPU devices (JAX_NUM_CPU_DEVICES)
 
 ``run`` unrolls a whole sequence (each rnn with ``nn.rnn_scan``, the object fusion as one
 ``lax.scan`` carrying p̂_O(t-1)); ``jax.vmap(run, in_axes=(None, None, 0, 0))`` runs a batch of
@@ -80,7 +81,11 @@ class ModelConfig:
     (default) | "world", the FK branches' wrist-position input. Performance only (same numbers):
     fuse_heads / fuse_heads_offline (in ``step`` / in ``run``: equal-size independent LSTMs of one
     stage as one vmapped, batched-matmul recurrence; measured faster for streaming, slower or
-    equal offline, see docs/model.md), unroll (lax.scan unroll of every LSTM layer).
+    equal offline, see docs/model.md), unroll (lax.scan unroll of every LSTM layer),
+    hoist_lstm_input (in ``run``: each LSTM layer's input projection as one matmul over the whole
+    sequence before its scan, True, fastest at B <= 8; False: all layers of an LSTM in one scan
+    with one [x, h] matmul per layer and step, faster for large batches: ``jit_run`` uses it for
+    the batches it splits over CPU devices; ``nn.lstm_scan``).
     """
 
     fps: float = 30.0
@@ -125,6 +130,7 @@ class ModelConfig:
     fuse_heads: bool = True  # in step (streaming)
     fuse_heads_offline: bool = False  # in run
     unroll: int = 1
+    hoist_lstm_input: bool = True  # in run; jit_run turns it off for the batches it splits over devices
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -458,9 +464,89 @@ def make_step(params, cfg: ModelConfig):
     return jax.jit(lambda carry, frame: step(params, cfg, carry, frame), compiler_options=compiler_options())
 
 
-def jit_run(cfg: ModelConfig, batched: bool = True):
+# a batch is split over the CPU devices only from this many sequences per device (B = 8 on 2
+# devices was slower than one device, B = 64 1.45x faster; experiments/results/bench_model.md)
+MIN_ROWS_PER_DEVICE = 8
+# and runs with hoist_lstm_input=False from this many sequences per device (faster at 32, slower at 8)
+IN_LOOP_MIN_ROWS = 32
+
+
+def cpu_devices(devices=None) -> list:
+    """The devices ``jit_run`` splits a batch over. devices: None = every local device when JAX
+    runs on the CPU with several devices (``JAX_NUM_CPU_DEVICES=N`` in the environment or
+    ``jax.config.update("jax_num_cpu_devices", N)`` before JAX starts; N = the number of cores
+    was fastest), else one; an int N: the first N local devices; or a list of devices."""
+    local = jax.local_devices()
+    if devices is None:
+        return local if jax.default_backend() == "cpu" else local[:1]
+    if isinstance(devices, int):
+        if not 1 <= devices <= len(local):
+            raise ValueError(f"devices: asked for {devices}, JAX sees {len(local)} (on the CPU set "
+                             "JAX_NUM_CPU_DEVICES=N before JAX starts)")
+        return local[:devices]
+    return list(devices)
+
+
+class _BatchedRun:
+    """``jit_run``'s callable: ``f(params, inputs, init) -> Outputs``. A batch of B sequences is
+    split over the devices (data parallel: one XLA program per device, each on its own core)
+    when B is a multiple of their number and has >= ``MIN_ROWS_PER_DEVICE`` rows per device;
+    with >= ``IN_LOOP_MIN_ROWS`` rows per device it runs with ``hoist_lstm_input=False``."""
+
+    def __init__(self, cfg, devices):
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        self.cfg, self.devices, self._jits = cfg, devices, {}
+        self.batch_sharding = self.replicated = None
+        if len(devices) > 1:
+            mesh = Mesh(np.asarray(devices), ("batch",))
+            self.batch_sharding = NamedSharding(mesh, PartitionSpec("batch"))
+            self.replicated = NamedSharding(mesh, PartitionSpec())
+
+    def split(self, batch_size: int) -> bool:
+        """Whether a batch of ``batch_size`` sequences is split over the devices."""
+        n = len(self.devices)
+        return n > 1 and batch_size % n == 0 and batch_size >= n * MIN_ROWS_PER_DEVICE
+
+    def config(self, batch_size: int) -> ModelConfig:
+        """The config a batch of ``batch_size`` runs with (the same numbers as ``self.cfg``)."""
+        rows = batch_size // len(self.devices) if self.split(batch_size) else batch_size
+        if rows >= IN_LOOP_MIN_ROWS and self.split(batch_size):
+            return dataclasses.replace(self.cfg, hoist_lstm_input=False)
+        return self.cfg
+
+    def for_batch(self, batch_size: int):
+        """The jitted function a batch of ``batch_size`` runs (``.lower(...).compile()`` for AOT;
+        its arguments then placed with ``place``)."""
+        key = (self.split(batch_size), self.config(batch_size))
+        if key not in self._jits:
+            cfg = key[1]
+            f = jax.vmap(lambda p, x, i: run(p, cfg, x, i), in_axes=(None, 0, 0))
+            kw = {}
+            if key[0]:
+                kw = dict(in_shardings=(self.replicated, self.batch_sharding, self.batch_sharding),
+                          out_shardings=self.batch_sharding)  # fmt: skip
+            self._jits[key] = jax.jit(f, compiler_options=compiler_options(), **kw)
+        return self._jits[key]
+
+    def place(self, params, inputs, init):
+        """(params, inputs, init) on the devices the batch runs on (replicated / split)."""
+        if not self.split(jax.tree.leaves(inputs)[0].shape[0]):
+            return params, inputs, init
+        return (jax.device_put(params, self.replicated), *jax.device_put((inputs, init), self.batch_sharding))
+
+    def __call__(self, params, inputs, init):
+        return self.for_batch(jax.tree.leaves(inputs)[0].shape[0])(params, inputs, init)
+
+
+def jit_run(cfg: ModelConfig, batched: bool = True, devices=None):
     """``jax.jit`` of ``run`` (``batched``: vmapped over a leading batch axis of inputs and init)
     with ``compiler_options()``: ``f(params, inputs, init) -> Outputs``, the same numbers as
-    ``run`` to < 1e-6."""
+    ``run`` to < 1e-6. Batched, a batch is split over ``cpu_devices(devices)`` (data parallel)
+    when there are several: on a CPU, start the process with ``JAX_NUM_CPU_DEVICES`` = the number
+    of cores (XLA runs each LSTM step's matmul on one core; one device per core runs B = 64
+    ~1.45x faster on 2 cores, see docs/model.md). ``devices=1`` keeps one device."""
     f = lambda p, x, i: run(p, cfg, x, i)  # noqa: E731
-    return jax.jit(jax.vmap(f, in_axes=(None, 0, 0)) if batched else f, compiler_options=compiler_options())
+    if not batched:
+        return jax.jit(f, compiler_options=compiler_options())
+    return _BatchedRun(cfg, cpu_devices(devices))

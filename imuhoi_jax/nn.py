@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 # ----------------------------------------------------------------------------------- Linear
@@ -85,7 +86,28 @@ def lstm_zero_state(p, batch_shape=()):
     return z, z
 
 
+def _gate_scale(n_hidden: int):
+    """(4H,) 1/2 for the sigmoid gates i, f, o and 1 for the cell input g (a host constant)."""
+    half = np.full(n_hidden, 0.5, np.float32)
+    return np.concatenate([half, half, np.ones(n_hidden, np.float32), half])
+
+
 def _gates_to_state(gates, c):
+    """gates (..., 4H) in torch order (i, f, g, o), c (..., H) -> (h, c).
+
+    σ(x) = (1 + tanh(x / 2)) / 2, so all four gates are ONE tanh over the contiguous 4H vector
+    (and one more for the cell): XLA:CPU ran the four separate sigmoid / tanh slices 2.5x slower
+    per step (experiments/results/bench_model.md). Equal to ``_gates_to_state_ref`` to ~1e-7.
+    """
+    t = jnp.tanh(gates * _gate_scale(c.shape[-1]))
+    i, f, g, o = jnp.split(t, 4, axis=-1)
+    c = (0.5 * f + 0.5) * c + (0.5 * i + 0.5) * g
+    h = (0.5 * o + 0.5) * jnp.tanh(c)
+    return h, c
+
+
+def _gates_to_state_ref(gates, c):
+    """The textbook form of ``_gates_to_state`` (the reference in tests/test_nn.py)."""
     i, f, g, o = jnp.split(gates, 4, axis=-1)  # torch order
     c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
     h = jax.nn.sigmoid(o) * jnp.tanh(c)
@@ -110,8 +132,16 @@ def lstm_step(p, x, state):
     return x, (jnp.stack(hs), jnp.stack(cs))
 
 
-def lstm_scan(p, xs, state, unroll: int = 1):
-    """A whole sequence. xs: (T, ..., in); state (h, c) each (L, ..., H) -> (ys (T, ..., H), state)."""
+def lstm_scan(p, xs, state, unroll: int = 1, hoist: bool = True):
+    """A whole sequence. xs: (T, ..., in); state (h, c) each (L, ..., H) -> (ys (T, ..., H), state).
+
+    hoist (default): one scan per layer, its input projection one matmul over all T frames before
+    the scan. ``hoist=False``: ONE scan over all layers, each layer one matmul per step,
+    [x, h] @ [W_ih; W_hh]ᵀ (in + H, 4H): faster for large batches (the hoisted (T B, 4H)
+    projections are written to and re-read from memory), slower at B = 1. Same numbers to ~1e-7.
+    """
+    if not hoist:
+        return _lstm_scan_fused_layers(p, xs, state, unroll)
     h0, c0 = state
     hs, cs = [], []
     for layer in range(len(p)):
@@ -128,6 +158,28 @@ def lstm_scan(p, xs, state, unroll: int = 1):
         hs.append(h)
         cs.append(c)
     return xs, (jnp.stack(hs), jnp.stack(cs))
+
+
+def _lstm_scan_fused_layers(p, xs, state, unroll: int = 1):
+    """``lstm_scan(..., hoist=False)``: all layers in one scan, one (in + H, 4H) matmul per layer
+    and step (the weight concatenation is outside the scan)."""
+    h0, c0 = state
+    n_layers = len(p)
+    w = [jnp.concatenate([p[f"l{i}"]["w_ih"], p[f"l{i}"]["w_hh"]], 1).T for i in range(n_layers)]
+    b = [p[f"l{i}"]["b_ih"] + p[f"l{i}"]["b_hh"] for i in range(n_layers)]
+
+    def body(carry, x):
+        hs, cs = [], []
+        for i, (h, c) in enumerate(zip(*carry)):
+            h, c = _gates_to_state(jnp.concatenate([x, h], -1) @ w[i] + b[i], c)
+            hs.append(h)
+            cs.append(c)
+            x = h
+        return (hs, cs), x
+
+    carry = ([h0[i] for i in range(n_layers)], [c0[i] for i in range(n_layers)])
+    (hs, cs), ys = jax.lax.scan(body, carry, xs, unroll=unroll)
+    return ys, (jnp.stack(hs), jnp.stack(cs))
 
 
 # ------------------------------------------------------------------------- rnn blocks (DESIGN 5)
@@ -160,10 +212,10 @@ def rnn_initial_state(p, init=None, batch_shape=()):
     return hc[0], hc[1]
 
 
-def rnn_scan(p, xs, state, unroll: int = 1):
-    """xs: (T, ..., in) -> (ys (T, ..., out), state)."""
+def rnn_scan(p, xs, state, unroll: int = 1, hoist: bool = True):
+    """xs: (T, ..., in) -> (ys (T, ..., out), state). hoist: see ``lstm_scan``."""
     z = jax.nn.relu(linear(p["linear1"], xs))
-    z, state = lstm_scan(p["lstm"], z, state, unroll=unroll)
+    z, state = lstm_scan(p["lstm"], z, state, unroll=unroll, hoist=hoist)
     return linear(p["linear2"], z), state
 
 
@@ -175,12 +227,12 @@ def rnn_step(p, x, state):
 
 
 # ------------------------------------------------------- rnn blocks over a sequence or one frame (all stages)
-def rnn_apply(p, x, state, step: bool, unroll: int = 1):
+def rnn_apply(p, x, state, step: bool, unroll: int = 1, hoist: bool = True):
     """One rnn block over a sequence (``step=False``: x (T, ..., in), ``rnn_scan``) or one
     frame (``step=True``: x (..., in), ``rnn_step``). -> (y, state)."""
     if step:
         return rnn_step(p, x, state)
-    return rnn_scan(p, x, state, unroll=unroll)
+    return rnn_scan(p, x, state, unroll=unroll, hoist=hoist)
 
 
 def _same_lstm(ps):
@@ -188,19 +240,19 @@ def _same_lstm(ps):
     return all(s == shapes[0] for s in shapes[1:])
 
 
-def rnn_group(ps, xs, states, step: bool, unroll: int = 1, fuse: bool = True):
+def rnn_group(ps, xs, states, step: bool, unroll: int = 1, fuse: bool = True, hoist: bool = True):
     """Several independent rnn blocks. With ``fuse`` and equal LSTM sizes the LSTMs run as one
     vmapped (batched-matmul) recurrence; the input / output linears stay per block (their sizes
     differ). Same numbers as separate ``rnn_apply`` calls. -> list of (y, state)."""
     if not fuse or len(ps) < 2 or not _same_lstm(ps):
-        return [rnn_apply(p, x, s, step, unroll) for p, x, s in zip(ps, xs, states)]
+        return [rnn_apply(p, x, s, step, unroll, hoist) for p, x, s in zip(ps, xs, states)]
     z = jnp.stack([jax.nn.relu(linear(p["linear1"], x)) for p, x in zip(ps, xs)])
     lstm = jax.tree.map(lambda *a: jnp.stack(a), *[p["lstm"] for p in ps])
     st = jax.tree.map(lambda *a: jnp.stack(a), *states)
     if step:
         z, st = jax.vmap(lstm_step)(lstm, z, st)
     else:
-        z, st = jax.vmap(lambda p, x, s: lstm_scan(p, x, s, unroll=unroll))(lstm, z, st)
+        z, st = jax.vmap(lambda p, x, s: lstm_scan(p, x, s, unroll=unroll, hoist=hoist))(lstm, z, st)
     return [(linear(p["linear2"], z[i]), jax.tree.map(lambda a: a[i], st)) for i, p in enumerate(ps)]
 
 

@@ -121,11 +121,11 @@ def apply(p, cfg, x, states, step: bool, still_hist=None):
     the third logit is off), contact_logits (..., 2) (after temperature and gate),
     contact_prob (..., 2), contact_prior (..., 3).
     """
-    fuse, unroll = (cfg.fuse_heads if step else cfg.fuse_heads_offline), cfg.unroll
+    fuse, unroll, hoist = (cfg.fuse_heads if step else cfg.fuse_heads_offline), cfg.unroll, cfg.hoist_lstm_input
     (hv, st_h), (ov, st_o) = rnn_group(
         [p["hand_vel"], p["obj_vel"]],
         [x.body_world, jnp.concatenate([x.obj, x.obj_drot], -1)],
-        [states["hand_vel"], states["obj_vel"]], step, unroll, fuse,
+        [states["hand_vel"], states["obj_vel"]], step, unroll, fuse, hoist,
     )  # fmt: skip
     s = stillness(p, cfg, x.obj_acc, x.obj_drot)
     if cfg.use_stationarity_gate:
@@ -138,7 +138,7 @@ def apply(p, cfg, x, states, step: bool, still_hist=None):
     obj_vel = ov * g[..., None]
     hand_vel = hv.reshape(*hv.shape[:-1], 2, 3)
     c_in = jnp.concatenate([x.body_world[..., FOREARM_FEATS], x.obj, hv, obj_vel], -1)
-    logits, st_c = rnn_apply(p["contact"], c_in, states["contact"], step, unroll)
+    logits, st_c = rnn_apply(p["contact"], c_in, states["contact"], step, unroll, hoist)
     raw = logits[..., :2]
     moving = logits[..., 2] if cfg.contact_moving_logit else jnp.zeros_like(raw[..., 0])
     eff = raw / jnp.maximum(p["temperature"], 1e-3) if cfg.use_temperature else raw

@@ -133,18 +133,18 @@ def pose_apply(p, cfg, x, offsets, states, step: bool):
     the pelvis frame; reduced_pose_6d (..., 10, 6) root-relative; global_rot (..., 24, 3, 3)
     world; pose (..., 24, 3, 3) local; joints_rel (..., 24, 3) FK positions with the pelvis at 0.
     """
-    fuse, unroll = (cfg.fuse_heads if step else cfg.fuse_heads_offline), cfg.unroll
+    fuse, unroll, hoist = (cfg.fuse_heads if step else cfg.fuse_heads_offline), cfg.unroll, cfg.hoist_lstm_input
     new = {}
-    ctx, new["global"] = rnn_apply(p["global"], x.body, states["global"], step, unroll)
+    ctx, new["global"] = rnn_apply(p["global"], x.body, states["global"], step, unroll, hoist)
     imu = {name: jnp.concatenate([_imu_feats(x.body, imus), ctx], -1) for name, imus, _, _ in PARTS}
     names = [name for name, _, _, _ in PARTS]
     res = rnn_group([p[f"{n}_vel"] for n in names], [imu[n] for n in names],
-                    [states[f"{n}_vel"] for n in names], step, unroll, fuse)  # fmt: skip
+                    [states[f"{n}_vel"] for n in names], step, unroll, fuse, hoist)  # fmt: skip
     vels = [r[0] for r in res]
     for n, r in zip(names, res):
         new[f"{n}_vel"] = r[1]
     res = rnn_group([p[f"{n}_pose"] for n in names], [jnp.concatenate([imu[n], v], -1) for n, v in zip(names, vels)],
-                    [states[f"{n}_pose"] for n in names], step, unroll, fuse)  # fmt: skip
+                    [states[f"{n}_pose"] for n in names], step, unroll, fuse, hoist)  # fmt: skip
     r6d = jnp.concatenate([r[0] for r in res], -1)
     for n, r in zip(names, res):
         new[f"{n}_pose"] = r[1]
@@ -176,7 +176,7 @@ def translation_apply(p, cfg, x, pose_out, prev_joints_rel, states, step: bool):
     trunk_joint_vel (..., 6, 3) (pelvis frame), root_vel_local (..., 3) (trunk branch, pelvis
     frame), root_vel_trunk / root_vel_stance / root_vel (..., 3) world, m/s.
     """
-    unroll = cfg.unroll
+    unroll, hoist = cfg.unroll, cfg.hoist_lstm_input
     ctx, jr = pose_out["context"], pose_out["joints_rel"]
     R0 = x.imu_ori[..., 0, :, :]
     d = (jr - prev_joints_rel) * cfg.fps  # (..., 24, 3) world orientation
@@ -184,8 +184,8 @@ def translation_apply(p, cfg, x, pose_out, prev_joints_rel, states, step: bool):
     feet = pose_out["joint_vel"][..., FOOT_VEL_ROWS, :].reshape(*ctx.shape[:-1], 6)
     f_in = jnp.concatenate([feet, _imu_feats(x.body, LOWER_LEG_IMUS), ctx], -1)
     t_in = jnp.concatenate([trunk_vel.reshape(*ctx.shape[:-1], 18), _imu_feats(x.body, TRUNK_IMUS), ctx], -1)
-    foot_logits, st_f = rnn_apply(p["foot_contact"], f_in, states["foot_contact"], step, unroll)
-    v_local, st_t = rnn_apply(p["trunk_vel"], t_in, states["trunk_vel"], step, unroll)
+    foot_logits, st_f = rnn_apply(p["foot_contact"], f_in, states["foot_contact"], step, unroll, hoist)
+    v_local, st_t = rnn_apply(p["trunk_vel"], t_in, states["trunk_vel"], step, unroll, hoist)
     foot_prob = jax.nn.sigmoid(foot_logits)
     w = foot_weight(foot_prob)
     v_trunk = jnp.einsum("...ij,...j->...i", R0, v_local)

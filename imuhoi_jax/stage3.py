@@ -132,7 +132,7 @@ def heads_apply(p, cfg, x, s1, wrist_rel, wrist_world, states, step: bool, head:
         ins.append(jnp.concatenate([x.obj[..., 3:9], wrist_in[..., s, :], prob[..., s : s + 1], x.obj, fa,
                                     s1["obj_vel"], x.obj_drot], -1))  # fmt: skip
     res = rnn_group([p[b] for b in BRANCHES], ins, [states[b] for b in BRANCHES], step, cfg.unroll,
-                    cfg.fuse_heads if step else cfg.fuse_heads_offline)
+                    cfg.fuse_heads if step else cfg.fuse_heads_offline, cfg.hoist_lstm_input)
     new = {b: r[1] for b, r in zip(BRANCHES, res)}
     us, ls, pos = [], [], []
     for s, (out, _) in enumerate(res):
@@ -141,7 +141,7 @@ def heads_apply(p, cfg, x, s1, wrist_rel, wrist_world, states, step: bool, head:
         ls.append(length)
         pos.append(fk_position(wrist_world[..., s, :], x.obj_ori, u, length))
     g_in = jnp.concatenate([prob, s1["obj_vel"], x.obj], -1)
-    z, new["gate"] = rnn_apply(p["gate"], g_in, states["gate"], step, cfg.unroll)
+    z, new["gate"] = rnn_apply(p["gate"], g_in, states["gate"], step, cfg.unroll, cfg.hoist_lstm_input)
     w = gate_weights(z, s1["contact_prior"], p["beta"], p["tau"], head)
     w_fk = gate_weights(z, s1["contact_prior"], p["beta"], p["tau"], "fk_only")
     out = {

@@ -47,6 +47,10 @@ def add_arguments(p):
     p.add_argument("--train", action="store_true", help="also time the joint training step (implied by --compare-torch)")
     p.add_argument("--train-batch", type=int, default=16, help="windows per training step")
     p.add_argument("--train-frames", type=int, default=120, help="frames per training window")
+    p.add_argument("--cpu-devices", type=int, metavar="N",
+                   help="JAX CPU devices (one per core; JAX_NUM_CPU_DEVICES): offline batches and the training step "
+                        "are split over them (model.jit_run, train --devices). Default: the JAX_NUM_CPU_DEVICES of the "
+                        "environment, else the number of cores; 1 = the single-device programs")
 
 
 def random_sequence(T: int, seed: int = 0) -> dict:
@@ -93,7 +97,7 @@ class Bench:
     """Compiled offline and streaming functions of one config, timed on demand (so that several
     configs can be timed interleaved on a shared machine)."""
 
-    def __init__(self, cfg, batch_sizes=(1, 8, 64), T=300, stream_frames=300, xla_options=True):
+    def __init__(self, cfg, batch_sizes=(1, 8, 64), T=300, stream_frames=300, xla_options=True, devices=None):
         import time
 
         import jax
@@ -111,13 +115,19 @@ class Bench:
         t0 = time.perf_counter()
         jax.jit(lambda p, x, i: model.run(p, cfg, x, i)).lower(params, x, init).compile(compiler_options=opts)
         self.compile_s = time.perf_counter() - t0
-        self.offline = {}
+        self.offline, self.offline_split = {}, {}
+        jr = model.jit_run(cfg, devices=devices)  # split over the CPU devices where that is faster
+        self.devices = len(jr.devices)
         for B in self.batch_sizes:
             xb, ib = inputs.stack_trees([x] * B), inputs.stack_trees([init] * B)
-            f = jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))
-            c = f.lower(params, xb, ib).compile(compiler_options=opts)
-            jax.block_until_ready(c(params, xb, ib))  # warm-up
-            self.offline[B] = (c, xb, ib)
+            f = jr.for_batch(B)
+            if not xla_options:
+                f = jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))
+            pb, xb, ib = jr.place(params, xb, ib) if xla_options else (params, xb, ib)
+            c = f.lower(pb, xb, ib).compile(compiler_options=opts)
+            jax.block_until_ready(c(pb, xb, ib))  # warm-up
+            self.offline[B] = (c, pb, xb, ib)
+            self.offline_split[str(B)] = bool(xla_options and jr.split(B))
         jstep = jax.jit(lambda p, c, fr: model.step(p, cfg, c, fr))
         self.carry0 = jax.jit(model.init_carry, static_argnums=1)(params, cfg, init)
         frames = jax.tree.map(np.asarray, inputs.frames_from_arrays(seq))
@@ -146,9 +156,9 @@ class Bench:
 
         import jax
 
-        c, xb, ib = self.offline[B]
+        c, pb, xb, ib = self.offline[B]
         t = time.perf_counter()
-        jax.block_until_ready(c(self.params, xb, ib))
+        jax.block_until_ready(c(pb, xb, ib))
         self.offline_times[B].append(time.perf_counter() - t)
 
     def time_stream(self, n=None):
@@ -195,6 +205,7 @@ class Bench:
             "step_params_as_args_compile_s": self.step_compile_s, "T": self.T,
             "config": self.cfg.to_dict(), "jax": jax.__version__, "device": str(jax.devices()[0]),
             "cpu_count": os.cpu_count(), "xla_flags": os.environ.get("XLA_FLAGS", ""), "xla_options": self.xla_options,
+            "devices": self.devices, "offline_split_over_devices": self.offline_split,
             "timing": "offline: best of the repeats (B * T frames per call); stream: median per frame, each "
                       "frame waits for its outputs; stream_ms_per_frame = model.make_step (parameters as "
                       "compile-time constants, what `imuhoi infer --stream` runs), *_params_as_args = "
@@ -228,20 +239,26 @@ def _times(ts, frames):
 class TrainBench:
     """The real joint (Stage II + III) training step of ``imuhoi train`` (no augmentation)."""
 
-    def __init__(self, cfg, params, batch):
+    def __init__(self, cfg, params, batch, devices=1):
         import json
         import time
 
         import jax
         import jax.numpy as jnp
 
-        from imuhoi_jax import train
+        from imuhoi_jax import distributed, train
 
-        tcfg = train.TrainConfig(augment={}, batch_size=batch["mask"].shape[0], window=batch["mask"].shape[1])
-        tx, step, _ = train._stage_fns(cfg, json.dumps(tcfg.to_dict(), sort_keys=True), "joint")
+        n = batch["mask"].shape[0]
+        self.devices = devices if devices > 1 and n % devices == 0 else 1  # as `imuhoi train --devices N`
+        mesh = distributed.make_mesh(self.devices) if self.devices > 1 else None
+        tcfg = train.TrainConfig(augment={}, batch_size=n, window=batch["mask"].shape[1])
+        tx, step, _ = train._stage_fns(cfg, json.dumps(tcfg.to_dict(), sort_keys=True), "joint", mesh)
         self.batch = jax.tree.map(jnp.asarray, batch)
         self.state = {"params": params, "opt_state": tx.init(params), "step": jnp.array(0, jnp.int32),
                       "rng": jax.random.key_data(jax.random.PRNGKey(0))}  # fmt: skip
+        if mesh is not None:
+            self.state = jax.device_put(self.state, distributed.replicated(mesh))
+            self.batch = jax.device_put(self.batch, distributed.batch_sharding(mesh))
         t0 = time.perf_counter()
         self.step = step.lower(self.state, self.batch).compile()
         self.compile_s = time.perf_counter() - t0
@@ -263,7 +280,7 @@ class TrainBench:
     def result(self) -> dict:
         best, med = _times(self.times, self.frames)
         return {"train_frames_per_s": best, "train_frames_per_s_median": med, "train_compile_s": self.compile_s,
-                "train_steps": len(self.times)}  # fmt: skip
+                "train_steps": len(self.times), "train_devices": self.devices}  # fmt: skip
 
 
 def load_torch_twin():
@@ -390,7 +407,8 @@ def ratios(jax_res: dict, torch_res: dict) -> dict:
 
 
 def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, progress=True,
-              compare_torch=False, train=False, train_batch=16, train_frames=120, xla_options=True) -> dict:
+              compare_torch=False, train=False, train_batch=16, train_frames=120, xla_options=True,
+              devices=None) -> dict:
     """Bench one config. -> dict with flop_per_frame, compile_s, offline_frames_per_s
     {str(B): frames/s (best of ``repeats``)}, stream_ms_per_frame (median) and details; with
     ``train`` (or ``compare_torch``) train_frames_per_s; with ``compare_torch`` also "torch" and
@@ -405,9 +423,9 @@ def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, 
     bar = tqdm(total=2 + repeats + bool(compare_torch), desc="bench (compile, repeats)", file=sys.stderr,
                disable=not progress)  # fmt: skip
     load0 = _loadavg()
-    b = Bench(cfg, batch_sizes, T, stream_frames, xla_options)
+    b = Bench(cfg, batch_sizes, T, stream_frames, xla_options, devices)
     batch = train_windows(train_batch, train_frames, cfg.fps) if train else None
-    tb = TrainBench(cfg, b.params, batch) if train else None
+    tb = TrainBench(cfg, b.params, batch, b.devices if xla_options else 1) if train else None
     bar.update(1)
     t = TorchBench(b, batch) if tw is not None else None
     if t is not None:
@@ -439,6 +457,26 @@ def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, 
     return res
 
 
+def set_cpu_devices(n=None):
+    """JAX's CPU device count (``jax_num_cpu_devices``): n, else ``JAX_NUM_CPU_DEVICES`` from the
+    environment, else the number of cores. Takes effect only before JAX's backend starts: after,
+    an explicit n that differs is a RuntimeError, a default keeps the running count."""
+    import os
+
+    import jax
+
+    asked = n
+    if n is None:
+        n = int(os.environ.get("JAX_NUM_CPU_DEVICES") or os.cpu_count() or 1)
+    if n < 1:
+        raise RuntimeError(f"--cpu-devices {n}: expected >= 1")
+    try:
+        jax.config.update("jax_num_cpu_devices", n)
+    except RuntimeError as e:  # the backend already started (only in-process callers)
+        if asked is not None and len(jax.devices("cpu")) != n:
+            raise RuntimeError(f"--cpu-devices {n}: JAX already started with {len(jax.devices('cpu'))} ({e})") from None
+
+
 def main(args) -> int:
     import dataclasses
     import json
@@ -464,6 +502,7 @@ def main(args) -> int:
         print(f"imuhoi bench: error: {e}", file=sys.stderr)
         return 2
     try:
+        set_cpu_devices(args.cpu_devices)
         res = run_bench(cfg, args.batch_sizes, args.frames, args.repeats, args.stream_frames,
                         compare_torch=args.compare_torch, train=args.train, train_batch=args.train_batch,
                         train_frames=args.train_frames, xla_options=bool(args.xla_options))  # fmt: skip
@@ -474,13 +513,15 @@ def main(args) -> int:
           f"{res['flop_per_frame_analytic'] / 1e6:.2f}), first-call compile of run {res['compile_s']:.1f} s, "
           f"step {res['step_compile_s']:.1f} s")  # fmt: skip
     for B, v in res["offline_frames_per_s"].items():
-        print(f"offline  B={B:>3}  T={res['T']}: {v:10.0f} frames/s (best of {res['offline_repeats']})")
+        split = f", split over {res['devices']} CPU devices" if res["offline_split_over_devices"].get(B) else ""
+        print(f"offline  B={B:>3}  T={res['T']}: {v:10.0f} frames/s (best of {res['offline_repeats']}{split})")
     print(f"stream   B=  1: {res['stream_ms_per_frame']:.3f} ms/frame (model.make_step, median; p10 "
           f"{res['stream_ms_per_frame_p10']:.3f}); jit(step) with parameters as arguments: "
           f"{res['stream_ms_per_frame_params_as_args']:.3f}")
     if "train_frames_per_s" in res:
         print(f"train    {args.train_batch} x {args.train_frames}: {res['train_frames_per_s']:10.0f} frames/s "
-              f"(joint Stage II+III step, best of {res['train_steps']}; compile {res['train_compile_s']:.1f} s)")
+              f"(joint Stage II+III step, best of {res['train_steps']}, {res['train_devices']} device(s); "
+              f"compile {res['train_compile_s']:.1f} s)")
     if "torch" in res:
         tr, ra = res["torch"], res["ratios"]
         print(f"torch {tr['torch']} ({tr['threads']} thread(s)); ratio = JAX / torch (> 1: JAX faster)")
