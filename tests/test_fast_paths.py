@@ -166,3 +166,49 @@ def test_make_step_with_xla_options_equals_run(tiny):
         carry, o = f(carry, jax.tree.map(lambda a: a[t], frames))
         for k in ("obj_pos", "root", "pose", "contact_prob", "gate_weights"):
             np.testing.assert_allclose(np.asarray(getattr(o, k)), ref[k][t], atol=1e-5, rtol=1e-5, err_msg=f"{k} t={t}")
+
+
+def test_run_without_hoisted_lstm_inputs_equals_run(tiny):
+    """cfg.hoist_lstm_input=False (what jit_run uses for large split batches) = the default run."""
+    import dataclasses
+
+    cfg, params, _, xb, ib, _ = tiny
+    ref = jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
+    c2 = dataclasses.replace(cfg, hoist_lstm_input=False)
+    got = jax.jit(jax.vmap(lambda p, x, i: model.run(p, c2, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
+    for k in ref:
+        np.testing.assert_allclose(got[k], ref[k], atol=1e-5, rtol=1e-5, err_msg=k)
+
+
+SPLIT_SCRIPT = """
+import jax, numpy as np
+from imuhoi_jax import dataset, inputs, model
+assert len(jax.devices()) == 2, jax.devices()
+model.MIN_ROWS_PER_DEVICE, model.IN_LOOP_MIN_ROWS = 1, 2  # tiny batches take the large-batch paths
+cfg = model.ModelConfig(**{tiny})
+params = model.init_params(jax.random.PRNGKey(3), cfg)
+seq = dataset.make_sequence(4, 1.0)
+init = inputs.init_from_ground_truth(seq)
+x = inputs.prepare_inputs(seq, cfg, init)
+f = model.jit_run(cfg)
+ref = jax.jit(model.run, static_argnums=1)(params, cfg, x, init).to_numpy()
+for B in (2, 4):  # 1 and 2 rows per device: hoisted, then hoist_lstm_input=False
+    assert f.split(B) and f.config(B).hoist_lstm_input == (B == 2)
+    out = f(params, inputs.stack_trees([x] * B), inputs.stack_trees([init] * B))
+    assert len(out.obj_pos.sharding.device_set) == 2
+    for k, v in out.to_numpy().items():
+        np.testing.assert_allclose(v, np.stack([ref[k]] * B), atol=1e-5, rtol=1e-5, err_msg=k)
+print("ok")
+"""
+
+
+def test_jit_run_split_over_two_cpu_devices_equals_run():
+    """jit_run with JAX_NUM_CPU_DEVICES=2 (its own process: the device count is fixed when JAX
+    starts) splits the batch over both devices and gives run's numbers."""
+    import os
+    import subprocess
+
+    env = dict(os.environ, JAX_NUM_CPU_DEVICES="2")
+    r = subprocess.run([sys.executable, "-c", SPLIT_SCRIPT.replace("{tiny}", repr(TINY))], env=env,
+                       capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr[-3000:]

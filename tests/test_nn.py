@@ -126,3 +126,24 @@ def test_scan_gradient_finite(lstm_case):
     grads = jax.grad(loss)(p)
     leaves = jax.tree.leaves(grads)
     assert all(np.all(np.isfinite(x)) for x in leaves) and sum(float(jnp.abs(x).sum()) for x in leaves) > 0
+
+
+GATE_TOL = 1e-6  # σ(x) = (1 + tanh(x / 2)) / 2 against jax.nn.sigmoid: float32 rounding
+
+
+def test_gates_one_tanh_equal_textbook_form():
+    rng = np.random.default_rng(3)
+    gates = jnp.asarray(rng.normal(0, 4, (5, 4 * H)), jnp.float32)  # saturating and central values
+    c = jnp.asarray(rng.normal(0, 2, (5, H)), jnp.float32)
+    got, want = nn._gates_to_state(gates, c), nn._gates_to_state_ref(gates, c)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, atol=GATE_TOL)
+
+
+def test_scan_without_hoisting_equals_hoisted(lstm_case, scan_jit):
+    """lstm_scan(hoist=False): all layers in one scan, [x, h] @ [W_ih; W_hh]ᵀ per step."""
+    p, xs, h0, c0 = lstm_case
+    ys, (h, c) = scan_jit(p, xs, (h0, c0))
+    ys2, (h2, c2) = jax.jit(lambda p, x, s: nn.lstm_scan(p, x, s, hoist=False))(p, xs, (h0, c0))
+    for a, b in ((ys2, ys), (h2, h), (c2, c)):
+        np.testing.assert_allclose(a, b, atol=TOL)
