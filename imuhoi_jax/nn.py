@@ -92,12 +92,15 @@ def _gate_scale(n_hidden: int):
     return np.concatenate([half, half, np.ones(n_hidden, np.float32), half])
 
 
+@jax.custom_jvp
 def _gates_to_state(gates, c):
     """gates (..., 4H) in torch order (i, f, g, o), c (..., H) -> (h, c).
 
     σ(x) = (1 + tanh(x / 2)) / 2, so all four gates are ONE tanh over the contiguous 4H vector
     (and one more for the cell): XLA:CPU ran the four separate sigmoid / tanh slices 2.5x slower
     per step (experiments/results/bench_model.md). Equal to ``_gates_to_state_ref`` to ~1e-7.
+    Differentiated (training), it is ``_gates_to_state_ref`` (its jvp): that backward pass
+    measured faster than the one-tanh form's.
     """
     t = jnp.tanh(gates * _gate_scale(c.shape[-1]))
     i, f, g, o = jnp.split(t, 4, axis=-1)
@@ -112,6 +115,11 @@ def _gates_to_state_ref(gates, c):
     c = jax.nn.sigmoid(f) * c + jax.nn.sigmoid(i) * jnp.tanh(g)
     h = jax.nn.sigmoid(o) * jnp.tanh(c)
     return h, c
+
+
+@_gates_to_state.defjvp
+def _gates_to_state_jvp(primals, tangents):
+    return jax.jvp(_gates_to_state_ref, primals, tangents)
 
 
 def lstm_cell(layer_p, x, h, c):

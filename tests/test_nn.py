@@ -147,3 +147,14 @@ def test_scan_without_hoisting_equals_hoisted(lstm_case, scan_jit):
     ys2, (h2, c2) = jax.jit(lambda p, x, s: nn.lstm_scan(p, x, s, hoist=False))(p, xs, (h0, c0))
     for a, b in ((ys2, ys), (h2, h), (c2, c)):
         np.testing.assert_allclose(a, b, atol=TOL)
+
+
+def test_gates_gradient_is_the_textbook_forms():
+    rng = np.random.default_rng(4)
+    gates = jnp.asarray(rng.normal(0, 2, (3, 4 * H)), jnp.float32)
+    c = jnp.asarray(rng.normal(0, 1, (3, H)), jnp.float32)
+    loss = lambda f: lambda g, c: jnp.sum(jnp.sin(f(g, c)[0]) + f(g, c)[1] ** 2)  # noqa: E731
+    got = jax.grad(loss(nn._gates_to_state), argnums=(0, 1))(gates, c)
+    want = jax.grad(loss(nn._gates_to_state_ref), argnums=(0, 1))(gates, c)
+    for g, w in zip(got, want):
+        np.testing.assert_allclose(g, w, atol=GATE_TOL)
