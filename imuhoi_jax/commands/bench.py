@@ -2,9 +2,10 @@
 
 Random weights (the numbers do not depend on their values), default model sizes unless
 ``--config`` says otherwise, a random IMU sequence of T frames. Measures:
-- offline: ``jit(vmap(run))`` frames/s at each batch size B (B * T frames per call; the best of
-  ``--repeats`` calls after one warm-up call: on a shared machine the best is the least disturbed;
-  the median is recorded too);
+- offline: ``model.jit_run`` (``jit(vmap(run))``; batches of >= 8 sequences per device split over
+  the CPU devices, one per core by default, ``--cpu-devices``) frames/s at each batch size B
+  (B * T frames per call; the best of ``--repeats`` calls after one warm-up call: on a shared
+  machine the best is the least disturbed; the median is recorded too);
 - compile_s: the first-call cost of ``jit(run)`` at B = 1 (trace + lower + compile);
 - streaming at B = 1, ms per frame (median over ``--stream-frames`` frames after 30 warm-up
   frames; each frame waits for its outputs; p10 recorded too) of ``model.make_step`` (parameters
@@ -22,7 +23,8 @@ sequences, Stage III as the official per-frame loop, ``torch.inference_mode``) o
 weights and inputs, interleaved with the JAX calls round by round, and adds ``"torch"`` (the same
 figures plus ``train_frames_per_s``) and ``"ratios"`` (> 1: JAX faster) to the JSON. torch runs
 with the faster of 1 and all cores' threads (a short probe picks; under load, OpenMP with 2
-threads on 2 busy cores was 14x slower than 1 thread here), JAX with XLA's default.
+threads on 2 busy cores was 14x slower than 1 thread here), JAX with XLA's default threading and
+one CPU device per core (``JAX_NUM_CPU_DEVICES``; the training step on one device, ``--train-devices``).
 The machine is shared (2 cores here): the load average before, during and after is recorded.
 """
 
@@ -48,9 +50,12 @@ def add_arguments(p):
     p.add_argument("--train-batch", type=int, default=16, help="windows per training step")
     p.add_argument("--train-frames", type=int, default=120, help="frames per training window")
     p.add_argument("--cpu-devices", type=int, metavar="N",
-                   help="JAX CPU devices (one per core; JAX_NUM_CPU_DEVICES): offline batches and the training step "
-                        "are split over them (model.jit_run, train --devices). Default: the JAX_NUM_CPU_DEVICES of the "
-                        "environment, else the number of cores; 1 = the single-device programs")
+                   help="JAX CPU devices (one per core; JAX_NUM_CPU_DEVICES): large offline batches are split over "
+                        "them (model.jit_run). Default: the JAX_NUM_CPU_DEVICES of the environment, else the number of "
+                        "cores; 1 = the single-device programs")
+    p.add_argument("--train-devices", type=int, default=1, metavar="N",
+                   help="the training step data parallel over N devices as `imuhoi train --devices N` (default 1: "
+                        "2 CPU devices were slower here)")
 
 
 def random_sequence(T: int, seed: int = 0) -> dict:
@@ -408,7 +413,7 @@ def ratios(jax_res: dict, torch_res: dict) -> dict:
 
 def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, progress=True,
               compare_torch=False, train=False, train_batch=16, train_frames=120, xla_options=True,
-              devices=None) -> dict:
+              devices=None, train_devices=1) -> dict:
     """Bench one config. -> dict with flop_per_frame, compile_s, offline_frames_per_s
     {str(B): frames/s (best of ``repeats``)}, stream_ms_per_frame (median) and details; with
     ``train`` (or ``compare_torch``) train_frames_per_s; with ``compare_torch`` also "torch" and
@@ -425,7 +430,7 @@ def run_bench(cfg, batch_sizes=(1, 8, 64), T=300, repeats=5, stream_frames=300, 
     load0 = _loadavg()
     b = Bench(cfg, batch_sizes, T, stream_frames, xla_options, devices)
     batch = train_windows(train_batch, train_frames, cfg.fps) if train else None
-    tb = TrainBench(cfg, b.params, batch, b.devices if xla_options else 1) if train else None
+    tb = TrainBench(cfg, b.params, batch, train_devices) if train else None
     bar.update(1)
     t = TorchBench(b, batch) if tw is not None else None
     if t is not None:
@@ -505,7 +510,8 @@ def main(args) -> int:
         set_cpu_devices(args.cpu_devices)
         res = run_bench(cfg, args.batch_sizes, args.frames, args.repeats, args.stream_frames,
                         compare_torch=args.compare_torch, train=args.train, train_batch=args.train_batch,
-                        train_frames=args.train_frames, xla_options=bool(args.xla_options))  # fmt: skip
+                        train_frames=args.train_frames, xla_options=bool(args.xla_options),
+                        train_devices=args.train_devices)  # fmt: skip
     except RuntimeError as e:
         print(f"imuhoi bench: error: {e}", file=sys.stderr)
         return 2
