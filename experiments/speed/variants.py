@@ -41,7 +41,7 @@ def opts_patch(extra):
     base = model.compiler_options()
     return patch(model, "compiler_options", lambda: {**base, **extra})
 VARIANTS["eigen_dots"] = lambda: opts_patch({"xla_cpu_experimental_ynn_fusion_type": ""})
-VARIANTS["xnn_dots"] = lambda: opts_patch({"xla_cpu_experimental_ynn_fusion_type": "", "xla_cpu_experimental_xnn_fusion_type": "XNN_FUSION_TYPE_DOT"})
+VARIANTS["xnn_dots"] = lambda: opts_patch({"xla_cpu_experimental_ynn_fusion_type": "", "xla_cpu_experimental_xnn_fusion_type": "LIBRARY_FUSION_TYPE_DOT"})
 VARIANTS["fast_runtime"] = lambda: opts_patch({"xla_cpu_opt_preset": "CPU_OPT_PRESET_FAST_RUNTIME"})
 VARIANTS["cat_fast_runtime"] = lambda: contextlib.ExitStack() if False else _both()
 import contextlib as _cl
