@@ -184,7 +184,7 @@ SPLIT_SCRIPT = """
 import jax, numpy as np
 from imuhoi_jax import dataset, inputs, model
 assert len(jax.devices()) == 2, jax.devices()
-model.MIN_ROWS_PER_DEVICE, model.IN_LOOP_MIN_ROWS = 1, 2  # tiny batches take the large-batch paths
+model.MIN_ROWS_PER_DEVICE, model.IN_LOOP_MIN_ROWS = 1, 1  # a tiny batch takes the large-batch path
 cfg = model.ModelConfig(**{tiny})
 params = model.init_params(jax.random.PRNGKey(3), cfg)
 seq = dataset.make_sequence(4, 1.0)
@@ -192,8 +192,8 @@ init = inputs.init_from_ground_truth(seq)
 x = inputs.prepare_inputs(seq, cfg, init)
 f = model.jit_run(cfg)
 ref = jax.jit(model.run, static_argnums=1)(params, cfg, x, init).to_numpy()
-for B in (2, 4):  # 1 and 2 rows per device: hoisted, then hoist_lstm_input=False
-    assert f.split(B) and f.config(B).hoist_lstm_input == (B == 2)
+for B in (2,):  # split, 1 row per device, hoist_lstm_input=False (its hoisted form: test above)
+    assert f.split(B) and not f.config(B).hoist_lstm_input
     out = f(params, inputs.stack_trees([x] * B), inputs.stack_trees([init] * B))
     assert len(out.obj_pos.sharding.device_set) == 2
     for k, v in out.to_numpy().items():
