@@ -16,6 +16,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import textwrap
 from pathlib import Path
 
@@ -58,23 +59,30 @@ WORKER = textwrap.dedent("""
 
 
 def _run_workers(args_list, env_extra):
+    """Run one WORKER process per args dict (concurrently) and wait for all of them."""
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), **env_extra}
     env.pop("XLA_FLAGS", None) if "XLA_FLAGS" not in env_extra else None
     if any(a.get("dist") for a in args_list):
-        # no shared compilation cache (tests/conftest.py) for jax.distributed workers: two processes
-        # started on a warm cache hung here (both idle, waiting), and they compile different
-        # programs from every other test anyway
+        # the session's compilation cache (tests/conftest.py) is of no use to jax.distributed
+        # workers: their programs have other cache keys than any single-process one (measured: no
+        # hits), so it would only add writes
         env.pop("JAX_COMPILATION_CACHE_DIR", None)
-    procs = [subprocess.Popen([sys.executable, "-c", WORKER, json.dumps(a)], env=env, cwd=ROOT,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for a in args_list]
+    # output to files, not pipes: a worker blocked on a full pipe that nobody reads yet would stall
+    # the others inside a collective
+    logs = [tempfile.TemporaryFile(mode="w+") for _ in args_list]
+    procs = [subprocess.Popen([sys.executable, "-c", WORKER, json.dumps(a)], env=env, cwd=ROOT, stdout=log,
+                              stderr=subprocess.STDOUT, text=True) for a, log in zip(args_list, logs)]  # fmt: skip
     try:
-        outs = [p.communicate(timeout=TIMEOUT_S)[0] for p in procs]
+        for p in procs:
+            p.wait(timeout=TIMEOUT_S)
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
-    for p, o in zip(procs, outs):
-        assert p.returncode == 0, f"worker failed (rc {p.returncode}):\n{o[-4000:]}"
+    for p, log in zip(procs, logs):
+        log.seek(0)
+        assert p.returncode == 0, f"worker failed (rc {p.returncode}):\n{log.read()[-4000:]}"
+        log.close()
 
 
 def _load(path):
