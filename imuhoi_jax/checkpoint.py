@@ -202,8 +202,10 @@ class TrainCheckpointer:
     The state is stored *packed*: its leaves concatenated into one flat array per dtype, with
     their paths, dtypes and shapes (``layout``) in the meta. orbax's cost is per array (about
     1.5 ms each on 2 CPU cores), and a training state has hundreds of small leaves: a packed save
-    or restore of the tiny test model's 797-leaf state takes a few tens of ms instead of 1.3-1.6 s.
-    Checkpoints written leaf by leaf (before the packed format) still restore.
+    or restore of the tiny test model's 797-leaf state takes 0.05-0.12 s instead of 1.0-1.5 s; at
+    the default sizes (101 MB) restoring takes 0.5 s instead of 1.9-2.6 s and saving about as long
+    as before (``experiments/bench_checkpoint.py``). Checkpoints written leaf by leaf (before the
+    packed format) still restore.
     """
 
     FORMAT = "packed-v1"
