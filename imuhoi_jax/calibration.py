@@ -25,12 +25,11 @@ model was trained with), a_i' = Wᵀ (a_i - R_i b_i); object R' = Wᵀ R, a' = W
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 
 import numpy as np
 
 from . import body
+from .data import read_json_source
 from . import rotations_np as rn
 
 SCHEMA = "imuhoi-calibration-1"
@@ -167,16 +166,7 @@ def load_calibration(path_or_dict) -> dict:
     """Read and validate a calibration (JSON file or dict). -> dict with numpy arrays:
     world_from_import (3, 3), mounts (6, 3, 3), acc_bias (7, 3), obj_rot (3, 3), obj_pos (3,) or
     None, pose, height. ValueError naming the file and key on anything wrong."""
-    src = "calibration" if isinstance(path_or_dict, dict) else str(path_or_dict)
-    c = path_or_dict
-    if not isinstance(c, dict):
-        p = Path(path_or_dict)
-        if not p.is_file():
-            raise ValueError(f"{p}: no such calibration file")
-        try:
-            c = json.loads(p.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ValueError(f"{p}: not valid JSON ({e})") from None
+    c, src = read_json_source(path_or_dict, "calibration")
     if not isinstance(c, dict) or c.get("schema") != SCHEMA:
         found = c.get("schema") if isinstance(c, dict) else type(c).__name__
         raise ValueError(f"{src}: 'schema' is {found!r}, expected {SCHEMA!r} (write it with imuhoi calibrate)")

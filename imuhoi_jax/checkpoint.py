@@ -26,6 +26,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from .distributed import to_host
+
 
 class CheckpointError(RuntimeError):
     """A checkpoint or weights folder that cannot be used as asked."""
@@ -167,13 +169,6 @@ def _layout(tree) -> list:
             for p, a in jax.tree_util.tree_flatten_with_path(tree)[0]]  # fmt: skip
 
 
-def _host(x):
-    """One array -> numpy, from this process's own copy (replicated multi-process arrays too)."""
-    if isinstance(x, jax.Array) and not x.is_fully_addressable:
-        x = x.addressable_data(0)
-    return np.asarray(x)
-
-
 def _pack(leaves) -> dict:
     """-> {dtype name: 1-D array}: the leaves' values concatenated per dtype, in order."""
     groups = {}
@@ -221,7 +216,7 @@ class TrainCheckpointer:
 
     def save(self, step: int, state, meta: dict):
         ocp = _ocp()
-        leaves = [_host(x) for x in jax.tree.leaves(state)]
+        leaves = jax.tree.leaves(to_host(state))
         meta = dict(meta, checksums=tree_checksums(state), format=self.FORMAT, layout=_layout(state))
         self.manager.save(int(step), args=ocp.args.Composite(state=ocp.args.StandardSave(_pack(leaves)),
                                                              meta=ocp.args.JsonSave(meta)), force=True)  # fmt: skip

@@ -452,6 +452,21 @@ def _validate_manifest(m, src, directory, check_files):
     return m
 
 
+def read_json_source(path_or_value, what: str, value_name: str | None = None):
+    """A JSON document given as a file path or as the already-parsed value (a dict).
+    -> (value, the name to use in messages: the path, or ``value_name`` / ``what`` for a dict).
+    ValueError naming the file when it is missing or not valid JSON."""
+    if isinstance(path_or_value, dict):
+        return path_or_value, value_name or what
+    p = Path(path_or_value)
+    if not p.is_file():
+        raise ValueError(f"{p}: no such {what} file")
+    try:
+        return json.loads(p.read_text(encoding="utf-8")), str(p)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{p}: not valid JSON ({e})") from None
+
+
 def load_manifest(directory, verify_hash: bool = False) -> dict:
     """Read and validate ``directory/manifest.json`` -> dict.
 

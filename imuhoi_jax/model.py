@@ -494,14 +494,15 @@ class _BatchedRun:
     with >= ``IN_LOOP_MIN_ROWS`` rows per device it runs with ``hoist_lstm_input=False``."""
 
     def __init__(self, cfg, devices):
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+        from jax.sharding import Mesh
+
+        from . import distributed as D
 
         self.cfg, self.devices, self._jits = cfg, devices, {}
         self.batch_sharding = self.replicated = None
         if len(devices) > 1:
-            mesh = Mesh(np.asarray(devices), ("batch",))
-            self.batch_sharding = NamedSharding(mesh, PartitionSpec("batch"))
-            self.replicated = NamedSharding(mesh, PartitionSpec())
+            mesh = Mesh(np.asarray(devices), (D.DATA_AXIS,))  # this process's devices (not make_mesh's global set)
+            self.batch_sharding, self.replicated = D.batch_sharding(mesh), D.replicated(mesh)
 
     def split(self, batch_size: int) -> bool:
         """Whether a batch of ``batch_size`` sequences is split over the devices."""

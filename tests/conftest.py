@@ -38,6 +38,10 @@ if not os.environ.get("IMUHOI_TEST_NO_CACHE") and not os.environ.get("JAX_COMPIL
     # a size bound makes jax lock the folder (filelock) around reads and writes: processes of the
     # session write and read the same entries concurrently
     os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(8 << 30))
+    # an entry another process is writing reads as an error: jax warns and compiles instead. The
+    # CLI tests' subprocesses must print only what a user (who has no such cache) would see
+    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [os.environ.get("PYTHONWARNINGS", ""), *(
+        f"ignore:Error {verb} persistent compilation cache entry" for verb in ("reading", "writing"))]))  # fmt: skip
 
 import jax  # noqa: E402
 

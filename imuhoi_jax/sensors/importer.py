@@ -16,7 +16,6 @@ instead, which ``imuhoi infer --on-invalid hold`` holds and flags per frame).
 
 from __future__ import annotations
 
-import json
 import warnings
 from pathlib import Path
 
@@ -39,16 +38,7 @@ _EXTENSIONS = {"xsens-dot": (".csv",), "xsens-mt": (".txt", ".csv"), "csv": (".c
 def load_sensor_map(path_or_dict) -> dict[str, str]:
     """SENSORS.json: a flat JSON object {slot: file name | sensor id | DeviceTag} with exactly the
     slots ``body.IMU_NAMES`` + "object". -> dict; ValueError naming what is wrong."""
-    src = "SENSORS.json" if isinstance(path_or_dict, dict) else str(path_or_dict)
-    m = path_or_dict
-    if not isinstance(m, dict):
-        p = Path(path_or_dict)
-        if not p.is_file():
-            raise ValueError(f"{p}: no such sensor map file")
-        try:
-            m = json.loads(p.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ValueError(f"{p}: not valid JSON ({e})") from None
+    m, src = data.read_json_source(path_or_dict, "sensor map", "SENSORS.json")
     if not isinstance(m, dict):
         raise ValueError(f"{src}: expected a JSON object {{slot: file}}, found {type(m).__name__}")
     missing = [s for s in SENSOR_SLOTS if s not in m]
