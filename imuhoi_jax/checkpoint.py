@@ -40,31 +40,49 @@ def _ocp():
 
 
 def _silence_orphaned_reads():
-    """After a failed restore, drop the "Event loop is closed" errors of its orphaned reads.
+    """Drop the "Event loop is closed" errors of a failed restore's orphaned reads.
 
     orbax runs a restore in a fresh asyncio loop and closes it as soon as the first read fails;
-    the tensorstore reads still in flight complete later (often at interpreter exit) and their
-    callbacks find the loop closed, each printing a ``RuntimeError: Event loop is closed``
-    traceback through ``sys.unraisablehook``. The error itself has been reported by then (a
-    ``CheckpointError``), so exactly these are filtered out; anything else still reaches the
-    previous hook. There is no handle on those reads to await instead.
+    the tensorstore reads still in flight complete later (at once, or at interpreter exit) and
+    their callbacks find the loop closed. Each such ``RuntimeError: Event loop is closed`` is
+    printed as a traceback, through ``sys.unraisablehook`` or, when tensorstore's own thread
+    runs the callback, through ``PyErr_Print`` and so ``sys.excepthook``. The error itself has
+    been reported by then (a ``CheckpointError``), so exactly these are filtered out of both
+    hooks (from ``sys.excepthook`` only when raised in asyncio's ``call_soon_threadsafe`` called
+    straight from outside Python). Anything else still reaches the previous hook. There is no handle on those reads to
+    await instead. Installed before each restore: a read can fail before the restore's error
+    reaches the caller.
     """
     import logging
 
     # the same orphaned callbacks also surface through asyncio's "Exception in callback" log
     # record (with the traceback) when they run on a loop that is closing
     logging.getLogger("asyncio").setLevel(logging.CRITICAL)
-    prev = sys.unraisablehook
-    if getattr(prev, "_imuhoi_orphaned_reads", False):
-        return
 
-    def hook(u):
-        if isinstance(u.exc_value, RuntimeError) and str(u.exc_value) == "Event loop is closed":
-            return
-        prev(u)
+    def orphaned(exc):
+        return isinstance(exc, RuntimeError) and str(exc) == "Event loop is closed"
 
-    hook._imuhoi_orphaned_reads = True
-    sys.unraisablehook = hook
+    def from_outside_python(tb):  # not an error of the main program, which has Python frames first
+        return tb is not None and tb.tb_frame.f_code.co_name == "call_soon_threadsafe"
+
+    if not getattr(sys.unraisablehook, "_imuhoi_orphaned_reads", False):
+        prev_unraisable = sys.unraisablehook
+
+        def unraisable(u):
+            if not orphaned(u.exc_value):
+                prev_unraisable(u)
+
+        unraisable._imuhoi_orphaned_reads = True
+        sys.unraisablehook = unraisable
+    if not getattr(sys.excepthook, "_imuhoi_orphaned_reads", False):
+        prev_except = sys.excepthook
+
+        def excepthook(typ, value, tb):
+            if not (orphaned(value) and from_outside_python(tb)):
+                prev_except(typ, value, tb)
+
+        excepthook._imuhoi_orphaned_reads = True
+        sys.excepthook = excepthook
 
 
 def tree_checksums(tree) -> dict:
@@ -130,10 +148,10 @@ def load_params(directory, abstract_params):
     if not (d / "params").is_dir():
         raise CheckpointError(f"{d}: no 'params' checkpoint folder (expected {d / 'params'})")
     ckptr = ocp.StandardCheckpointer()
+    _silence_orphaned_reads()
     try:
         params = ckptr.restore(d / "params", abstract_params)
     except Exception as e:  # orbax / tensorstore raise many types; name the folder and the cause
-        _silence_orphaned_reads()
         raise CheckpointError(f"{d / 'params'}: cannot restore the parameters against the config's model: {type(e).__name__}: {e}") from e
     finally:
         ckptr.close()
@@ -231,6 +249,7 @@ class TrainCheckpointer:
             return None
         where = f"{self.directory}/{step}"
         prefix = f"{where}: cannot restore training state (corrupt, truncated, or saved with another config)"
+        _silence_orphaned_reads()
         try:
             meta = dict(self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore())).meta)
             if meta.get("format") == self.FORMAT:
@@ -240,7 +259,6 @@ class TrainCheckpointer:
         except CheckpointError:
             raise
         except Exception as e:
-            _silence_orphaned_reads()
             raise CheckpointError(f"{prefix}: {type(e).__name__}: {e}") from e
         for k in ("format", "layout"):
             meta.pop(k, None)

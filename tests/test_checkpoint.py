@@ -131,3 +131,37 @@ def test_checksum_catches_silent_change(tmp_path):
     (tmp_path / "w" / "params.sha256.json").write_text(json.dumps(sums))
     with pytest.raises(CheckpointError, match="checksum"):
         load_params(tmp_path / "w", jax.eval_shape(lambda: params))
+
+
+def test_orphaned_read_errors_dropped_main_program_errors_kept(monkeypatch, capsys):
+    """The hooks installed around a restore drop exactly the "Event loop is closed" error that
+    tensorstore's thread raises inside ``call_soon_threadsafe`` (printed through
+    ``sys.excepthook``); the same error raised by the program itself is still printed."""
+    import asyncio
+    import sys
+    import traceback
+
+    from imuhoi_jax import checkpoint
+
+    shown = []
+    monkeypatch.setattr(sys, "excepthook", lambda t, v, tb: shown.append("".join(traceback.format_exception(t, v, tb))))
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: shown.append(repr(u.exc_value)))
+    checkpoint._silence_orphaned_reads()
+    checkpoint._silence_orphaned_reads()  # idempotent: the hooks are not stacked
+
+    loop = asyncio.new_event_loop()
+    loop.close()
+    try:
+        loop.call_soon_threadsafe(print)
+    except RuntimeError as e:
+        orphan = e
+    # from a foreign thread the traceback starts inside asyncio (no Python caller frame)
+    sys.excepthook(RuntimeError, orphan, orphan.__traceback__.tb_next)
+    assert shown == []
+    try:
+        raise RuntimeError("Event loop is closed")
+    except RuntimeError as e:
+        sys.excepthook(RuntimeError, e, e.__traceback__)
+    assert len(shown) == 1 and "test_checkpoint.py" in shown[0]
+    sys.excepthook(ValueError, ValueError("x"), None)
+    assert len(shown) == 2
