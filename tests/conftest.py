@@ -4,7 +4,8 @@ Compilation, not execution, is what the suite spends its time on (tiny models, s
 sequences): XLA's backend optimisations are switched off for the tests
 (``jax_disable_most_optimizations``, exported as ``JAX_DISABLE_MOST_OPTIMIZATIONS=1`` so that the
 CLI tests' subprocesses get it too), which cuts the CPU time of a compile by about 40 % and
-leaves the numbers equal to float32 rounding (every assertion keeps its tolerance).
+leaves the numbers equal to float32 rounding (every assertion keeps its tolerance); so are XLA:CPU's
+fusion emitters (``TEST_XLA_FLAGS``, added to ``XLA_FLAGS``).
 ``IMUHOI_TEST_FULL_XLA=1`` runs the suite with the optimising compiler instead.
 
 ``make test`` spreads the test files over 2 processes (pytest-xdist, ``--dist loadfile``: the tests
@@ -25,8 +26,14 @@ import os
 import shutil
 import tempfile
 
+# XLA:CPU's fusion emitters off too: the joint training step of the tiny config has ~2700
+# fusions, and the older loop emitters generate their kernels faster (the four curriculum stages'
+# XLA compilation: 52 s -> 34 s on the 2-core AMD EPYC)
+TEST_XLA_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
 if not os.environ.get("IMUHOI_TEST_FULL_XLA"):
     os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+    _flags = os.environ.get("XLA_FLAGS", "").split()
+    os.environ["XLA_FLAGS"] = " ".join(_flags + [f for f in TEST_XLA_FLAGS if f not in _flags])
 
 # one cache for the whole session: the first process to get here (the xdist controller, or
 # pytest itself without xdist) makes the folder; the workers and subprocesses inherit the variable

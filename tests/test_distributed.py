@@ -60,12 +60,14 @@ WORKER = textwrap.dedent("""
 
 def _run_workers(args_list, env_extra):
     """Run one WORKER process per args dict (concurrently) and wait for all of them."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), **env_extra}
-    env.pop("XLA_FLAGS", None) if "XLA_FLAGS" not in env_extra else None
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+           "XLA_FLAGS": _xla_flags(), **env_extra}
     if any(a.get("dist") for a in args_list):
         # the session's compilation cache (tests/conftest.py) is of no use to jax.distributed
         # workers: their programs have other cache keys than any single-process one (measured: no
-        # hits), so it would only add writes
+        # hits), so it would only add writes. jax's sharing of one process's binaries with the
+        # other (JAX_SHARE_BINARY_BETWEEN_HOSTS, which needs the cache) broke the CPU collectives:
+        # "Gloo context initialization failed: DEADLINE_EXCEEDED" (jax 0.10.2)
         env.pop("JAX_COMPILATION_CACHE_DIR", None)
     # output to files, not pipes: a worker blocked on a full pipe that nobody reads yet would stall
     # the others inside a collective
@@ -83,6 +85,12 @@ def _run_workers(args_list, env_extra):
         log.seek(0)
         assert p.returncode == 0, f"worker failed (rc {p.returncode}):\n{log.read()[-4000:]}"
         log.close()
+
+
+def _xla_flags(*extra):
+    """The session's XLA flags (tests/conftest.py) less any host device count, plus ``extra``."""
+    kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith("--xla_force_host_platform_device_count")]
+    return " ".join(kept + list(extra))
 
 
 def _load(path):
@@ -126,7 +134,7 @@ def two_devices(tiny):
             ["killed", str(w / "resumed"), {"devices": "all", "stop_after": 2}],
             ["resumed", str(w / "resumed"), {"devices": 2, "resume": True}]]
     args = {"config": cfg, "stages": STAGES, "out": str(w / "out.npz"), "jobs": jobs}
-    _run_workers([args], {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+    _run_workers([args], {"XLA_FLAGS": _xla_flags("--xla_force_host_platform_device_count=2")})
     return _load(w / "out.npz"), w
 
 
