@@ -146,11 +146,18 @@ def tiny():
     return cfg, params, seqs[0], inputs.stack_trees(xs), inputs.stack_trees(inits), T
 
 
-def test_jit_run_with_xla_options_equals_plain_jit(tiny):
+@pytest.fixture(scope="module")
+def tiny_ref(tiny):
+    """The reference: plain jit of vmapped model.run on the tiny batch (compiled once)."""
+    cfg, params, _, xb, ib, _ = tiny
+    return jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
+
+
+def test_jit_run_with_xla_options_equals_plain_jit(tiny, tiny_ref):
     cfg, params, _, xb, ib, _ = tiny
     assert model.compiler_options() == model.XLA_CPU_OPTIONS  # the tests run on the CPU
     fast = model.jit_run(cfg)(params, xb, ib).to_numpy()
-    ref = jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
+    ref = tiny_ref
     for k in ref:
         np.testing.assert_allclose(fast[k], ref[k], atol=1e-5, rtol=1e-5, err_msg=k)
 
@@ -168,12 +175,12 @@ def test_make_step_with_xla_options_equals_run(tiny):
             np.testing.assert_allclose(np.asarray(getattr(o, k)), ref[k][t], atol=1e-5, rtol=1e-5, err_msg=f"{k} t={t}")
 
 
-def test_run_without_hoisted_lstm_inputs_equals_run(tiny):
+def test_run_without_hoisted_lstm_inputs_equals_run(tiny, tiny_ref):
     """cfg.hoist_lstm_input=False (what jit_run uses for large split batches) = the default run."""
     import dataclasses
 
     cfg, params, _, xb, ib, _ = tiny
-    ref = jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
+    ref = tiny_ref
     c2 = dataclasses.replace(cfg, hoist_lstm_input=False)
     got = jax.jit(jax.vmap(lambda p, x, i: model.run(p, c2, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
     for k in ref:
