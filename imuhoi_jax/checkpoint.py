@@ -49,9 +49,9 @@ def _silence_orphaned_reads():
     runs the callback, through ``PyErr_Print`` and so ``sys.excepthook``. The error itself has
     been reported by then (a ``CheckpointError``), so exactly these are filtered out of both
     hooks (from ``sys.excepthook`` only when raised in asyncio's ``call_soon_threadsafe`` called
-    straight from outside Python). Anything else still reaches the previous hook. There is no handle on those reads to
-    await instead. Installed before each restore: a read can fail before the restore's error
-    reaches the caller.
+    straight from outside Python). Anything else still reaches the previous hook. There is no
+    handle on those reads to await instead. Installed before each restore: a read can fail
+    before the restore's error reaches the caller.
     """
     import logging
 
