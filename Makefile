@@ -18,8 +18,11 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/imuhoi demo --out demo_out
 
+# bytecode caching on even where the environment sets PYTHONDONTWRITEBYTECODE (these machines do):
+# otherwise every test process and subprocess compiles the package's sources, and pytest
+# re-rewrites every test module, again (collection 12-14 s -> 6-8 s per process, docs/testing.md)
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 clean:
 	rm -rf demo_out .pytest_cache

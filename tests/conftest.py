@@ -57,9 +57,9 @@ jax.config.update("jax_disable_most_optimizations", os.environ.get("JAX_DISABLE_
 # The longest files start first (the order of their summed --durations=0), so that with 2 processes
 # no long file is left to run alone at the end (longest-processing-time-first); the order inside a
 # file is unchanged.
-LONGEST_FIRST = ("test_distributed.py", "test_train.py", "test_baselines.py", "test_model.py", "test_geometry.py",
-                 "test_sensors.py", "test_fast_paths.py", "test_evaluate.py", "test_body_model.py", "test_bvh.py",
-                 "test_analysis.py", "test_convert_omomo.py", "test_metrics.py")  # fmt: skip
+LONGEST_FIRST = ("test_distributed.py", "test_train.py", "test_fast_paths.py", "test_model.py", "test_baselines.py",
+                 "test_bvh.py", "test_calibration.py", "test_stream.py", "test_analysis.py", "test_geometry.py",
+                 "test_sensors.py", "test_synth.py", "test_evaluate.py", "test_body_model.py")  # fmt: skip
 
 
 def pytest_unconfigure(config):
