@@ -3,7 +3,7 @@
 On a shared virtual machine the same work takes up to ~1.6x longer from one minute to the next
 (the host's other guests), which moves wall and CPU times alike (docs/testing.md). One thread:
 
-    python experiments/machine_speed.py     # e.g. "matmul 1.66 s, python loop 0.70 s" (lower = faster)
+    python experiments/machine_speed.py     # e.g. "matmul 1.73 s, python loop 0.26 s" (lower = faster)
 """
 
 import os

@@ -133,7 +133,7 @@ def test_checksum_catches_silent_change(tmp_path):
         load_params(tmp_path / "w", jax.eval_shape(lambda: params))
 
 
-def test_orphaned_read_errors_dropped_main_program_errors_kept(monkeypatch, capsys):
+def test_orphaned_read_errors_dropped_main_program_errors_kept(monkeypatch):
     """The hooks installed around a restore drop exactly the "Event loop is closed" error that
     tensorstore's thread raises inside ``call_soon_threadsafe`` (printed through
     ``sys.excepthook``); the same error raised by the program itself is still printed."""

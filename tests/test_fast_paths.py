@@ -146,20 +146,24 @@ def tiny():
     return cfg, params, seqs[0], inputs.stack_trees(xs), inputs.stack_trees(inits), T
 
 
+def _plain_batched_run(cfg, params, xb, ib):
+    """Plain jit of vmapped model.run (no XLA options, no device split) -> numpy outputs."""
+    return jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
+
+
 @pytest.fixture(scope="module")
 def tiny_ref(tiny):
-    """The reference: plain jit of vmapped model.run on the tiny batch (compiled once)."""
+    """The reference outputs on the tiny batch, compiled once for the tests that compare with it."""
     cfg, params, _, xb, ib, _ = tiny
-    return jax.jit(jax.vmap(lambda p, x, i: model.run(p, cfg, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
+    return _plain_batched_run(cfg, params, xb, ib)
 
 
 def test_jit_run_with_xla_options_equals_plain_jit(tiny, tiny_ref):
     cfg, params, _, xb, ib, _ = tiny
     assert model.compiler_options() == model.XLA_CPU_OPTIONS  # the tests run on the CPU
     fast = model.jit_run(cfg)(params, xb, ib).to_numpy()
-    ref = tiny_ref
-    for k in ref:
-        np.testing.assert_allclose(fast[k], ref[k], atol=1e-5, rtol=1e-5, err_msg=k)
+    for k, r in tiny_ref.items():
+        np.testing.assert_allclose(fast[k], r, atol=1e-5, rtol=1e-5, err_msg=k)
 
 
 def test_make_step_with_xla_options_equals_run(tiny):
@@ -180,11 +184,9 @@ def test_run_without_hoisted_lstm_inputs_equals_run(tiny, tiny_ref):
     import dataclasses
 
     cfg, params, _, xb, ib, _ = tiny
-    ref = tiny_ref
-    c2 = dataclasses.replace(cfg, hoist_lstm_input=False)
-    got = jax.jit(jax.vmap(lambda p, x, i: model.run(p, c2, x, i), in_axes=(None, 0, 0)))(params, xb, ib).to_numpy()
-    for k in ref:
-        np.testing.assert_allclose(got[k], ref[k], atol=1e-5, rtol=1e-5, err_msg=k)
+    got = _plain_batched_run(dataclasses.replace(cfg, hoist_lstm_input=False), params, xb, ib)
+    for k, r in tiny_ref.items():
+        np.testing.assert_allclose(got[k], r, atol=1e-5, rtol=1e-5, err_msg=k)
 
 
 SPLIT_SCRIPT = """
