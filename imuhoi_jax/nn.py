@@ -17,6 +17,8 @@ loop over ``lstm_step`` agree to float tolerance.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -140,6 +142,67 @@ def lstm_step(p, x, state):
     return x, (jnp.stack(hs), jnp.stack(cs))
 
 
+def _recurrence_scan(x_proj, w_hh_t, h0, c0, unroll: int, save: bool):
+    """The forward recurrence of ``lstm_recurrence``. -> ((h(T-1), c(T-1)), hs (T, ..., H)) and,
+    with ``save`` (for its tangent), cs (T, ..., H), the gate tanh values ts (T, ..., 4H) and
+    tanh(cs) (T, ..., H)."""
+    scale = _gate_scale(h0.shape[-1])
+
+    def body(carry, xp):
+        h, c = carry
+        t = jnp.tanh((xp + h @ w_hh_t) * scale)  # the one-tanh gates of _gates_to_state
+        i, f, g, o = jnp.split(t, 4, axis=-1)
+        c = (0.5 * f + 0.5) * c + (0.5 * i + 0.5) * g
+        tc = jnp.tanh(c)
+        h = (0.5 * o + 0.5) * tc
+        return (h, c), (h, c, t, tc) if save else (h,)
+
+    last, out = jax.lax.scan(body, (h0, c0), x_proj, unroll=unroll)
+    return last, *out
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(4,))
+def lstm_recurrence(x_proj, w_hh_t, h0, c0, unroll: int = 1):
+    """One LSTM layer's recurrence over a sequence, its input projection already applied:
+    gates(t) = x_proj(t) + h(t-1) @ w_hh_t. x_proj (T, ..., 4H), w_hh_t (H, 4H), h0, c0 (..., H)
+    -> (hs (T, ..., H), h(T-1), c(T-1)).
+
+    Its tangent (``_lstm_recurrence_jvp``) takes the weight's term h(t-1) @ dW out of the scan,
+    as one matmul over all T frames: reverse mode then computes the weight gradient as one
+    (H, T B) x (T B, 4H) matmul instead of T rank-B updates inside the backward scan.
+    """
+    (h, c), hs = _recurrence_scan(x_proj, w_hh_t, h0, c0, unroll, save=False)
+    return hs, h, c
+
+
+@lstm_recurrence.defjvp
+def _lstm_recurrence_jvp(unroll, primals, tangents):
+    x_proj, w_hh_t, h0, c0 = primals
+    dx, dw, dh0, dc0 = tangents
+    (h, c), hs, cs, ts, tcs = _recurrence_scan(x_proj, w_hh_t, h0, c0, unroll, save=True)
+    h_prev = jnp.concatenate([h0[None], hs[:-1]], 0)
+    c_prev = jnp.concatenate([c0[None], cs[:-1]], 0)
+    dx = dx + h_prev @ dw
+    ti, tf, tg, to = jnp.split(ts, 4, axis=-1)
+    i, f, o = 0.5 * ti + 0.5, 0.5 * tf + 0.5, 0.5 * to + 0.5
+    # d(gate)/d(pre-activation) times the factor it enters the cell with: sigmoid' = 0.25 (1 - t²)
+    # for i, f, o (σ(x) = (1 + tanh(x / 2)) / 2), tanh' = 1 - t² for g
+    coef = jnp.concatenate([0.25 * (1 - ti * ti) * tg, 0.25 * (1 - tf * tf) * c_prev, (1 - tg * tg) * i,
+                            0.25 * (1 - to * to) * tcs], -1)  # fmt: skip
+    dh_dc = o * (1 - tcs * tcs)
+
+    def body(carry, xs):
+        dh, dc = carry
+        dx_t, coef_t, f_t, dh_dc_t = xs
+        a_i, a_f, a_g, a_o = jnp.split((dx_t + dh @ w_hh_t) * coef_t, 4, axis=-1)
+        dc = f_t * dc + a_i + a_f + a_g
+        dh = a_o + dh_dc_t * dc
+        return (dh, dc), dh
+
+    (dh, dc), dhs = jax.lax.scan(body, (dh0, dc0), (dx, coef, f, dh_dc), unroll=unroll)
+    return (hs, h, c), (dhs, dh, dc)
+
+
 def lstm_scan(p, xs, state, unroll: int = 1, hoist: bool = True):
     """A whole sequence. xs: (T, ..., in); state (h, c) each (L, ..., H) -> (ys (T, ..., H), state).
 
@@ -155,14 +218,7 @@ def lstm_scan(p, xs, state, unroll: int = 1, hoist: bool = True):
     for layer in range(len(p)):
         lp = p[f"l{layer}"]
         x_proj = xs @ lp["w_ih"].T + (lp["b_ih"] + lp["b_hh"])  # hoisted out of the scan
-        w_hh_t = lp["w_hh"].T
-
-        def body(carry, xp, w_hh_t=w_hh_t):
-            h, c = carry
-            h, c = _gates_to_state(xp + h @ w_hh_t, c)
-            return (h, c), h
-
-        (h, c), xs = jax.lax.scan(body, (h0[layer], c0[layer]), x_proj, unroll=unroll)
+        xs, h, c = lstm_recurrence(x_proj, lp["w_hh"].T, h0[layer], c0[layer], unroll)
         hs.append(h)
         cs.append(c)
     return xs, (jnp.stack(hs), jnp.stack(cs))

@@ -158,3 +158,52 @@ def test_gates_gradient_is_the_textbook_forms():
     want = jax.grad(loss(nn._gates_to_state_ref), argnums=(0, 1))(gates, c)
     for g, w in zip(got, want):
         np.testing.assert_allclose(g, w, atol=GATE_TOL)
+
+
+GRAD_TOL = 1e-4  # float32 gradients through 25 recurrent steps, against torch's autograd
+
+
+def _lstm_loss_weights(seed=5):
+    rng = np.random.default_rng(seed)
+    return (rng.standard_normal((T, B, H)).astype(np.float32), rng.standard_normal((L, B, H)).astype(np.float32),
+            rng.standard_normal((L, B, H)).astype(np.float32))  # fmt: skip
+
+
+def test_lstm_gradient_matches_torch_autograd(lstm_case):
+    """The hoisted scan's hand-written tangent (nn.lstm_recurrence), transposed by jax.grad, against
+    torch.nn.LSTM's backward: weights, biases, inputs and initial state."""
+    p, xs, h0, c0 = lstm_case
+    ry, rh, rc = _lstm_loss_weights()
+
+    def loss(p, xs, h0, c0):
+        ys, (h, c) = nn.lstm_scan(p, xs, (h0, c0))
+        return jnp.sum(ys * ry) + jnp.sum(h * rh) + jnp.sum(jnp.sin(c) * rc)
+
+    g_p, g_x, g_h0, g_c0 = jax.jit(jax.grad(loss, argnums=(0, 1, 2, 3)))(p, xs, h0, c0)
+
+    m = torch_lstm_from(p, N_IN, H, L)
+    xt, h0t, c0t = (torch.tensor(a, requires_grad=True) for a in (xs, h0, c0))
+    ys_t, (h_t, c_t) = m(xt, (h0t, c0t))
+    (torch.sum(ys_t * torch.from_numpy(ry)) + torch.sum(h_t * torch.from_numpy(rh))
+     + torch.sum(torch.sin(c_t) * torch.from_numpy(rc))).backward()  # fmt: skip
+    for got, want in ((g_x, xt.grad), (g_h0, h0t.grad), (g_c0, c0t.grad)):
+        np.testing.assert_allclose(got, want.numpy(), atol=GRAD_TOL)
+    for layer in range(L):
+        for name, tname in (("w_ih", "weight_ih"), ("w_hh", "weight_hh"), ("b_ih", "bias_ih"), ("b_hh", "bias_hh")):
+            want = getattr(m, f"{tname}_l{layer}").grad.numpy()
+            np.testing.assert_allclose(g_p[f"l{layer}"][name], want, atol=GRAD_TOL, err_msg=f"l{layer}.{name}")
+
+
+def test_lstm_forward_mode_equals_autodiff_of_the_plain_scan(lstm_case):
+    """jax.jvp through the hand-written tangent equals the jvp of the unhoisted scan (plain JAX
+    autodiff of lax.scan), and <grad, v> equals the jvp along v (the tangent's transpose is exact)."""
+    p, xs, h0, c0 = lstm_case
+    v = jax.tree.map(lambda a: jnp.asarray(np.random.default_rng(a.size).standard_normal(a.shape), jnp.float32), p)
+    f = lambda hoist: lambda p: nn.lstm_scan(p, xs, (h0, c0), hoist=hoist)[0]  # noqa: E731
+    _, got = jax.jit(lambda p, v: jax.jvp(f(True), (p,), (v,)))(p, v)
+    _, want = jax.jit(lambda p, v: jax.jvp(f(False), (p,), (v,)))(p, v)
+    np.testing.assert_allclose(got, want, atol=GRAD_TOL)
+    ry, _, _ = _lstm_loss_weights()
+    g = jax.grad(lambda p: jnp.sum(f(True)(p) * ry))(p)
+    inner = sum(float(jnp.vdot(a, b)) for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(v)))
+    np.testing.assert_allclose(inner, float(jnp.vdot(got, ry)), rtol=1e-4)

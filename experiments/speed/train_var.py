@@ -12,7 +12,18 @@ def sig():
     old = nn._gates_to_state; nn._gates_to_state = nn._gates_to_state_ref
     try: yield
     finally: nn._gates_to_state = old
-V = {"tanh": (cfg0, {}, contextlib.nullcontext), "sigmoid": (cfg0, {}, sig),
+def plain_recurrence(x_proj, w_hh_t, h0, c0, unroll=1):  # lstm_recurrence differentiated by plain JAX autodiff of the scan
+    def body(carry, xp):
+        h, c = nn._gates_to_state(xp + carry[0] @ w_hh_t, carry[1])
+        return (h, c), h
+    (h, c), hs = jax.lax.scan(body, (h0, c0), x_proj, unroll=unroll)
+    return hs, h, c
+@contextlib.contextmanager
+def plain_tangent():
+    old = nn.lstm_recurrence; nn.lstm_recurrence = plain_recurrence
+    try: yield
+    finally: nn.lstm_recurrence = old
+V = {"tanh": (cfg0, {}, contextlib.nullcontext), "sigmoid": (cfg0, {}, sig), "plain_tangent": (cfg0, {}, plain_tangent),
      "tanh+opts": (cfg0, model.compiler_options(), contextlib.nullcontext),
      "tanh+opts+noHoist": (dataclasses.replace(cfg0, hoist_lstm_input=False), model.compiler_options(), contextlib.nullcontext),
      "tanh+opts+fused": (dataclasses.replace(cfg0, fuse_heads_offline=True), model.compiler_options(), contextlib.nullcontext)}
