@@ -5,7 +5,7 @@ before JAX starts, and ``jax.distributed`` joins a process for its lifetime. Ref
 training on one device (the code path every other test uses), compared leaf by leaf.
 
 - 2 devices, global batch = the config's, gives the 1-device parameters (<= 1e-5);
-- a 2-device run killed inside stage 2 and resumed is bit-identical to the uninterrupted one;
+- a 2-device run killed inside stage 1 and resumed is bit-identical to the uninterrupted one;
 - two processes on 127.0.0.1 (jax.distributed, one CPU device each) give the 1-device parameters;
 - windows read on demand through a small cache, per-process row shares and the prefetching thread
   give exactly the in-memory sampler's batches and states.
@@ -28,7 +28,9 @@ from imuhoi_jax.train import SAMPLER_KEYS, TrainConfig
 
 ROOT = Path(__file__).parent.parent
 TINY = ROOT / "experiments" / "configs" / "tiny.json"
-STAGES = ("2",)  # stage 2 trains with stage 1 frozen: the partitioned optimizer under sharding
+# stage 1 trains with stages 2 and 3 frozen (the partitioned optimizer under sharding), then every
+# process fits the contact temperature; the smallest stage program (docs/testing.md)
+STAGE = "1"
 TIMEOUT_S = 900
 
 # runs in a fresh interpreter: argv[1] = JSON {"config", "stages", "out", "dist" (optional: coordinator,
@@ -115,12 +117,12 @@ def _free_port():
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """The tiny config with 3 steps of stage 2 (stage 1 frozen), on a tiny dataset built once."""
+    """The tiny config with 3 steps of stage 1 (stages 2 and 3 frozen), on a tiny dataset built once."""
     root = tmp_path_factory.mktemp("dist")
     d = json.loads(TINY.read_text())
     s = d["synth"]
     dataset.build_dataset(root / "data", s["n_train"], s["n_val"], 0, 0, s["seed"], progress=False)
-    d.update(dataset=str(root / "data"), stages={"2": {"steps": 3, "lr": 1e-3}})
+    d.update(dataset=str(root / "data"), stages={STAGE: {"steps": 3, "lr": 1e-3}})
     return TrainConfig.from_dict(d).to_dict(), root
 
 
@@ -133,7 +135,7 @@ def two_devices(tiny):
             ["one", str(w / "one"), {}], ["two", str(w / "two"), {"devices": 2}],
             ["killed", str(w / "resumed"), {"devices": "all", "stop_after": 2}],
             ["resumed", str(w / "resumed"), {"devices": 2, "resume": True}]]
-    args = {"config": cfg, "stages": STAGES, "out": str(w / "out.npz"), "jobs": jobs}
+    args = {"config": cfg, "stages": [STAGE], "out": str(w / "out.npz"), "jobs": jobs}
     _run_workers([args], {"XLA_FLAGS": _xla_flags("--xla_force_host_platform_device_count=2")})
     return _load(w / "out.npz"), w
 
@@ -164,7 +166,7 @@ def test_two_devices_killed_and_resumed_is_bit_identical(two_devices):
     assert two.keys() == resumed.keys()
     assert all(np.array_equal(two[k], resumed[k]) for k in two)
     recs = [json.loads(x) for x in (w / "resumed" / "log.jsonl").read_text().splitlines()]
-    assert [r["step"] for r in recs if r["kind"] == "train" and r["stage"] == "2"] == [1, 2, 3]  # no duplicate lines
+    assert [r["step"] for r in recs if r["kind"] == "train" and r["stage"] == STAGE] == [1, 2, 3]  # no duplicate lines
 
 
 @pytest.mark.slow
@@ -179,7 +181,7 @@ def test_two_processes_match_one_process(tiny, two_devices):
     cfg, root = tiny
     w = root / "two_processes"
     port = _free_port()
-    args = [{"config": cfg, "stages": STAGES, "out": str(w / "out.npz"), "dist": [f"127.0.0.1:{port}", 2, i],
+    args = [{"config": cfg, "stages": [STAGE], "out": str(w / "out.npz"), "dist": [f"127.0.0.1:{port}", 2, i],
              "jobs": [["multi", str(w / "run"), {}]]} for i in range(2)]
     _run_workers(args, {"JAX_PLATFORMS": "cpu"})
     res = _load(w / "out.npz")
@@ -190,7 +192,7 @@ def test_two_processes_match_one_process(tiny, two_devices):
     assert _max_diff(multi, _params(_load_npz_weights(w / "run" / "weights"), "w")) == 0.0
     # logs from process 0 only: one line per step, not two
     recs = [json.loads(x) for x in (w / "run" / "log.jsonl").read_text().splitlines()]
-    assert [r["step"] for r in recs if r["kind"] == "train" and r["stage"] == "2"] == [1, 2, 3]
+    assert [r["step"] for r in recs if r["kind"] == "train" and r["stage"] == STAGE] == [1, 2, 3]
 
 
 # ------------------------------------------------------------------ on-demand reading (in process)
