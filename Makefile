@@ -5,7 +5,7 @@ TEST_WORKERS ?= 2
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test install clean
+.PHONY: demo test test-slow test-all install clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -21,8 +21,19 @@ demo: $(STAMP)
 # bytecode caching on even where the environment sets PYTHONDONTWRITEBYTECODE (these machines do):
 # otherwise every test process and subprocess compiles the package's sources, and pytest
 # re-rewrites every test module, again (collection 12-14 s -> 6-8 s per process, docs/testing.md)
+PYTEST := PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+
+# the default suite: every test but those marked slow (training runs, multi-process training)
 test: $(STAMP)
-	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
+	$(PYTEST) -m "not slow"
+
+# the slow tests alone
+test-slow: $(STAMP)
+	$(PYTEST) -m slow
+
+# every test in one session (what CI's .ci/run runs)
+test-all: $(STAMP)
+	$(PYTEST)
 
 clean:
 	rm -rf demo_out .pytest_cache

@@ -10,7 +10,7 @@ fusion emitters (``TEST_XLA_FLAGS``, added to ``XLA_FLAGS``).
 
 ``make test`` spreads the test files over 2 processes (pytest-xdist, ``--dist loadfile``: the tests
 of one file share a process, so its module-scoped fixtures and compiled programs are built once).
-Tests marked ``slow`` (training runs) are part of it; ``-m 'not slow'`` skips them locally.
+It deselects the tests marked ``slow`` (training runs); ``make test-all`` (CI) runs them too.
 
 The session shares one persistent XLA compilation cache (a temporary folder, removed at the end,
 handed to the xdist workers and every subprocess through ``JAX_COMPILATION_CACHE_DIR``): the CLI
