@@ -114,6 +114,25 @@ def test_twin_joint_loss_equals_the_trainer(tw):
     assert all(not p.requires_grad for p in twin.stage1.parameters())
 
 
+def test_torch_bench_reports_each_figure_at_its_faster_thread_count():
+    """`imuhoi bench --compare-torch` times torch with 1 and 2 threads and reports, per figure, the
+    faster count's best and median (seconds per call given here, not timed)."""
+    from imuhoi_jax.commands.bench import TorchBench
+
+    tb = TorchBench.__new__(TorchBench)  # the timing lists alone, no model
+    tb.T, tb.batch_sizes, tb.thread_counts, tb.train_frames = 10, (1, 64), [1, 2], 40
+    tb.offline_times = {1: {1: [0.5, 0.4, 0.6], 64: [8.0, 9.0, 10.0]}, 2: {1: [0.7, 0.8, 0.9], 64: [5.0, 6.0, 4.0]}}
+    tb.stream_times = {1: [0.010, 0.020, 0.030], 2: [0.004, 0.005, 0.050]}
+    tb.train_times = {1: [2.0, 2.0], 2: [4.0, 1.0]}
+    r = tb.result()
+    assert r["threads"] == {"offline_1": 1, "offline_64": 2, "stream": 2, "train": 2}
+    assert r["offline_frames_per_s"] == {"1": 10 / 0.4, "64": 640 / 4.0}
+    assert r["offline_frames_per_s_median"] == {"1": 10 / 0.5, "64": 640 / 5.0}
+    assert r["stream_ms_per_frame"] == pytest.approx(5.0) and r["stream_frames"] == 3
+    assert r["train_frames_per_s"] == 40.0 and r["train_frames_per_s_median"] == pytest.approx(40 / 2.5)
+    assert r["by_threads"]["1"]["offline_frames_per_s"]["64"] == 640 / 8.0
+
+
 def test_bench_compare_torch_message_without_torch(monkeypatch, capsys):
     """`imuhoi bench --compare-torch` without torch: one line, exit 2, before any compilation."""
     import builtins

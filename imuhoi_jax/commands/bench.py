@@ -22,8 +22,10 @@ Random weights (the numbers do not depend on their values), default model sizes 
 sequences, Stage III as the official per-frame loop, ``torch.inference_mode``) on the same
 weights and inputs, interleaved with the JAX calls round by round, and adds ``"torch"`` (the same
 figures plus ``train_frames_per_s``) and ``"ratios"`` (> 1: JAX faster) to the JSON. torch runs
-with the faster of 1 and all cores' threads (a short probe picks; under load, OpenMP with 2
-threads on 2 busy cores was 14x slower than 1 thread here), JAX with XLA's default threading and
+every figure with 1 thread and with all cores' threads, interleaved, and reports the faster
+(``"threads"``: which, per figure; ``"by_threads"``: both; one count for all figures, picked on a
+short probe, was the wrong one for the others: under load OpenMP with 2 threads on 2 busy cores
+was 14x slower than 1 thread, on a quiet machine 2 threads won at B = 64), JAX with XLA's default threading and
 one CPU device per core (``JAX_NUM_CPU_DEVICES``; the training step on one device, ``--train-devices``).
 The machine is shared (2 cores here): the load average before, during and after is recorded.
 """
@@ -313,7 +315,6 @@ class TorchBench:
     def __init__(self, b: "Bench", train_batch=None):
         import copy
         import os
-        import time
 
         import numpy as np
         import torch
@@ -327,23 +328,12 @@ class TorchBench:
         self.init = b.init
         self.frames = [type(f)(**{k: torch.from_numpy(np.array(getattr(f, k))) for k in ("imu_acc", "imu_ori", "obj_acc", "obj_ori")})
                        for f in b.frames]  # fmt: skip
-        # threads: the faster of 1 and all cores on a short offline probe (B = 8, T = 60)
-        xs, is_ = self.offline[self.batch_sizes[0]]
-        xp = {k: v[:, :60] for k, v in xs.items()}
-        self.probe = {}
-        for n in sorted({1, os.cpu_count() or 1}):
-            torch.set_num_threads(n)
-            ts = []
-            for _ in range(2):
-                t = time.perf_counter()
-                with torch.inference_mode():
-                    self.twin.forward_batch(xp, is_)
-                ts.append(time.perf_counter() - t)
-            self.probe[n] = min(ts)
-        self.threads = min(self.probe, key=self.probe.get)
-        torch.set_num_threads(self.threads)
-        self.offline_times = {B: [] for B in self.batch_sizes}
-        self.stream_times, self.train_times = [], []
+        # every figure is timed with 1 thread and with all cores, interleaved, and reports the faster
+        # (one count picked on a probe was the wrong one for the other batch sizes)
+        self.thread_counts = sorted({1, os.cpu_count() or 1})
+        self.offline_times = {n: {B: [] for B in self.batch_sizes} for n in self.thread_counts}
+        self.stream_times = {n: [] for n in self.thread_counts}
+        self.train_times = {n: [] for n in self.thread_counts}
         self.train_step = None
         if train_batch is not None:
             self.train_twin = copy.deepcopy(self.twin)
@@ -355,49 +345,73 @@ class TorchBench:
             with torch.inference_mode():
                 self.twin.forward_batch(*self.offline[B])
 
+    def _threads(self):
+        """Yield each thread count in turn, torch set to it."""
+        import torch
+
+        for n in self.thread_counts:
+            torch.set_num_threads(n)
+            yield n
+
     def time_offline(self, B):
         import time
 
         import torch
 
-        t = time.perf_counter()
-        with torch.inference_mode():
-            self.twin.forward_batch(*self.offline[B])
-        self.offline_times[B].append(time.perf_counter() - t)
+        for n in self._threads():
+            t = time.perf_counter()
+            with torch.inference_mode():
+                self.twin.forward_batch(*self.offline[B])
+            self.offline_times[n][B].append(time.perf_counter() - t)
 
     def time_stream_frames(self, sl):
         import time
 
-        carry = self.twin.init_carry(self.init)
-        for f in self.frames[sl]:
-            t = time.perf_counter()
-            carry, out = self.twin.step(carry, f)
-            self.stream_times.append(time.perf_counter() - t)
+        for n in self._threads():
+            carry = self.twin.init_carry(self.init)
+            for f in self.frames[sl]:
+                t = time.perf_counter()
+                carry, out = self.twin.step(carry, f)
+                self.stream_times[n].append(time.perf_counter() - t)
 
     def time_train(self):
         import time
 
-        t = time.perf_counter()
-        self.train_step(self.train_batch)
-        self.train_times.append(time.perf_counter() - t)
+        for n in self._threads():
+            t = time.perf_counter()
+            self.train_step(self.train_batch)
+            self.train_times[n].append(time.perf_counter() - t)
 
     def result(self) -> dict:
         import numpy as np
         import torch
 
-        off = {str(B): _times(v, self.T * B) for B, v in self.offline_times.items()}
-        st = np.array(self.stream_times) * 1e3
+        by = {}  # thread count -> that count's figures
+        for n in self.thread_counts:
+            off = {str(B): _times(v, self.T * B) for B, v in self.offline_times[n].items()}
+            st = np.array(self.stream_times[n]) * 1e3
+            by[n] = {"offline_frames_per_s": {B: v[0] for B, v in off.items()},
+                     "offline_frames_per_s_median": {B: v[1] for B, v in off.items()},
+                     "stream_ms_per_frame": float(np.median(st)), "stream_ms_per_frame_p10": float(np.percentile(st, 10))}  # fmt: skip
+            if self.train_times[n]:
+                by[n]["train_frames_per_s"], by[n]["train_frames_per_s_median"] = _times(self.train_times[n], self.train_frames)
+        best = lambda get, faster=max: faster(self.thread_counts, key=lambda n: get(by[n]))  # noqa: E731
+        threads = {f"offline_{B}": best(lambda r, B=B: r["offline_frames_per_s"][B]) for B in off}
+        threads["stream"] = best(lambda r: r["stream_ms_per_frame"], min)
         res = {
-            "offline_frames_per_s": {B: v[0] for B, v in off.items()},
-            "offline_frames_per_s_median": {B: v[1] for B, v in off.items()},
-            "stream_ms_per_frame": float(np.median(st)), "stream_ms_per_frame_p10": float(np.percentile(st, 10)),
-            "stream_frames": int(st.size), "threads": self.threads,
-            "thread_probe_s": {str(k): v for k, v in self.probe.items()}, "torch": torch.__version__,
+            "offline_frames_per_s": {B: by[threads[f"offline_{B}"]]["offline_frames_per_s"][B] for B in off},
+            "offline_frames_per_s_median": {B: by[threads[f"offline_{B}"]]["offline_frames_per_s_median"][B] for B in off},
+            **{k: by[threads["stream"]][k] for k in ("stream_ms_per_frame", "stream_ms_per_frame_p10")},
+            "stream_frames": int(len(self.stream_times[threads["stream"]])), "torch": torch.__version__,
             "structure": "nn.LSTM over whole sequences (Stages I, II), Stage III the official per-frame loop, "
                          "torch.inference_mode; streaming: every rnn one frame per call",
         }  # fmt: skip
-        if self.train_times:
-            res["train_frames_per_s"], res["train_frames_per_s_median"] = _times(self.train_times, self.train_frames)
+        if self.train_times[self.thread_counts[0]]:
+            threads["train"] = best(lambda r: r["train_frames_per_s"])
+            res["train_frames_per_s"] = by[threads["train"]]["train_frames_per_s"]
+            res["train_frames_per_s_median"] = by[threads["train"]]["train_frames_per_s_median"]
+        res["threads"] = threads  # the faster thread count of each figure
+        res["by_threads"] = {str(n): r for n, r in by.items()}
         return res
 
 
@@ -530,12 +544,17 @@ def main(args) -> int:
               f"compile {res['train_compile_s']:.1f} s)")
     if "torch" in res:
         tr, ra = res["torch"], res["ratios"]
-        print(f"torch {tr['torch']} ({tr['threads']} thread(s)); ratio = JAX / torch (> 1: JAX faster)")
+        th = tr["threads"]
+        print(f"torch {tr['torch']}, each figure the faster of {' and '.join(tr['by_threads'])} thread(s); "
+              "ratio = JAX / torch (> 1: JAX faster)")
         for B, v in tr["offline_frames_per_s"].items():
-            print(f"torch offline B={B:>3}: {v:10.0f} frames/s   ratio {ra['offline_frames_per_s'][B]:.2f}x")
-        print(f"torch stream  B=  1: {tr['stream_ms_per_frame']:.3f} ms/frame   ratio {ra['stream_ms_per_frame']:.2f}x")
+            print(f"torch offline B={B:>3}: {v:10.0f} frames/s   ratio {ra['offline_frames_per_s'][B]:.2f}x"
+                  f"   ({th[f'offline_{B}']} thread(s))")
+        print(f"torch stream  B=  1: {tr['stream_ms_per_frame']:.3f} ms/frame   ratio {ra['stream_ms_per_frame']:.2f}x"
+              f"   ({th['stream']} thread(s))")
         if "train_frames_per_s" in ra:
-            print(f"torch train        : {tr['train_frames_per_s']:10.0f} frames/s   ratio {ra['train_frames_per_s']:.2f}x")
+            print(f"torch train        : {tr['train_frames_per_s']:10.0f} frames/s   ratio {ra['train_frames_per_s']:.2f}x"
+                  f"   ({th['train']} thread(s))")
     print(f"load average before/after: {res['load_avg_before']} / {res['load_avg_after']} on {res['cpu_count']} cores "
           "(a shared machine: other jobs slow these numbers down)")  # fmt: skip
     if args.json:
