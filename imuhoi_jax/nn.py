@@ -104,11 +104,17 @@ def _gates_to_state(gates, c):
     Differentiated (training), it is ``_gates_to_state_ref`` (its jvp): that backward pass
     measured faster than the one-tanh form's.
     """
+    h, c, _, _ = _one_tanh_cell(gates, c)
+    return h, c
+
+
+def _one_tanh_cell(gates, c):
+    """``_gates_to_state`` with its intermediates: -> (h, c, the gate tanh values t (..., 4H), tanh(c))."""
     t = jnp.tanh(gates * _gate_scale(c.shape[-1]))
     i, f, g, o = jnp.split(t, 4, axis=-1)
     c = (0.5 * f + 0.5) * c + (0.5 * i + 0.5) * g
-    h = (0.5 * o + 0.5) * jnp.tanh(c)
-    return h, c
+    tc = jnp.tanh(c)
+    return (0.5 * o + 0.5) * tc, c, t, tc
 
 
 def _gates_to_state_ref(gates, c):
@@ -146,15 +152,9 @@ def _recurrence_scan(x_proj, w_hh_t, h0, c0, unroll: int, save: bool):
     """The forward recurrence of ``lstm_recurrence``. -> ((h(T-1), c(T-1)), hs (T, ..., H)) and,
     with ``save`` (for its tangent), cs (T, ..., H), the gate tanh values ts (T, ..., 4H) and
     tanh(cs) (T, ..., H)."""
-    scale = _gate_scale(h0.shape[-1])
 
     def body(carry, xp):
-        h, c = carry
-        t = jnp.tanh((xp + h @ w_hh_t) * scale)  # the one-tanh gates of _gates_to_state
-        i, f, g, o = jnp.split(t, 4, axis=-1)
-        c = (0.5 * f + 0.5) * c + (0.5 * i + 0.5) * g
-        tc = jnp.tanh(c)
-        h = (0.5 * o + 0.5) * tc
+        h, c, t, tc = _one_tanh_cell(xp + carry[0] @ w_hh_t, carry[1])
         return (h, c), (h, c, t, tc) if save else (h,)
 
     last, out = jax.lax.scan(body, (h0, c0), x_proj, unroll=unroll)
