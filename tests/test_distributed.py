@@ -193,6 +193,7 @@ def test_two_processes_match_one_process(tiny, two_devices):
     # logs from process 0 only: one line per step, not two
     recs = [json.loads(x) for x in (w / "run" / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in recs if r["kind"] == "train" and r["stage"] == STAGE] == [1, 2, 3]
+    assert [r["kind"] for r in recs].count("temperature") == 1  # fitted after stage 1, logged once
 
 
 # ------------------------------------------------------------------ on-demand reading (in process)
