@@ -185,10 +185,10 @@ def test_jit_run_with_xla_options_equals_plain_jit(tiny, tiny_ref):
         np.testing.assert_allclose(fast[k], r, atol=1e-5, rtol=1e-5, err_msg=k)
 
 
-def test_make_step_with_xla_options_equals_run(tiny):
+def test_make_step_with_xla_options_equals_run(tiny, tiny_ref):
     cfg, params, seq, xb, ib, T = tiny
     init = jax.tree.map(lambda a: a[0], ib)
-    ref = model.jit_run(cfg, batched=False)(params, jax.tree.map(lambda a: a[0], xb), init).to_numpy()
+    ref = {k: v[0] for k, v in tiny_ref.items()}  # run on the first sequence of the batch (seq)
     f = model.make_step(params, cfg)
     carry = model.init_carry(params, cfg, init)
     frames = inputs.frames_from_arrays(seq)

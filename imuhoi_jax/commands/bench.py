@@ -395,21 +395,24 @@ class TorchBench:
                      "stream_ms_per_frame": float(np.median(st)), "stream_ms_per_frame_p10": float(np.percentile(st, 10))}  # fmt: skip
             if self.train_times[n]:
                 by[n]["train_frames_per_s"], by[n]["train_frames_per_s_median"] = _times(self.train_times[n], self.train_frames)
-        best = lambda get, faster=max: faster(self.thread_counts, key=lambda n: get(by[n]))  # noqa: E731
-        threads = {f"offline_{B}": best(lambda r, B=B: r["offline_frames_per_s"][B]) for B in off}
-        threads["stream"] = best(lambda r: r["stream_ms_per_frame"], min)
-        res = {
-            "offline_frames_per_s": {B: by[threads[f"offline_{B}"]]["offline_frames_per_s"][B] for B in off},
-            "offline_frames_per_s_median": {B: by[threads[f"offline_{B}"]]["offline_frames_per_s_median"][B] for B in off},
-            **{k: by[threads["stream"]][k] for k in ("stream_ms_per_frame", "stream_ms_per_frame_p10")},
-            "stream_frames": int(len(self.stream_times[threads["stream"]])), "torch": torch.__version__,
+        sizes = [str(B) for B in self.batch_sizes]
+
+        def faster(get, better=max):  # the thread count whose figure ``get(by[n])`` is better
+            return better(self.thread_counts, key=lambda n: get(by[n]))
+
+        threads = {f"offline_{B}": faster(lambda r, B=B: r["offline_frames_per_s"][B]) for B in sizes}
+        threads["stream"] = faster(lambda r: r["stream_ms_per_frame"], min)
+        res = {k: {B: by[threads[f"offline_{B}"]][k][B] for B in sizes}
+               for k in ("offline_frames_per_s", "offline_frames_per_s_median")}  # fmt: skip
+        res.update({k: by[threads["stream"]][k] for k in ("stream_ms_per_frame", "stream_ms_per_frame_p10")})
+        res.update({
+            "stream_frames": len(self.stream_times[threads["stream"]]), "torch": torch.__version__,
             "structure": "nn.LSTM over whole sequences (Stages I, II), Stage III the official per-frame loop, "
                          "torch.inference_mode; streaming: every rnn one frame per call",
-        }  # fmt: skip
+        })  # fmt: skip
         if self.train_times[self.thread_counts[0]]:
-            threads["train"] = best(lambda r: r["train_frames_per_s"])
-            res["train_frames_per_s"] = by[threads["train"]]["train_frames_per_s"]
-            res["train_frames_per_s_median"] = by[threads["train"]]["train_frames_per_s_median"]
+            threads["train"] = faster(lambda r: r["train_frames_per_s"])
+            res.update({k: by[threads["train"]][k] for k in ("train_frames_per_s", "train_frames_per_s_median")})
         res["threads"] = threads  # the faster thread count of each figure
         res["by_threads"] = {str(n): r for n, r in by.items()}
         return res
