@@ -58,7 +58,9 @@ class BVHClip:
 
     names: J; parents: J (-1 for roots); offsets: (J, 3) in file units; channels: J tuples of
     channel names (``Xposition`` ... ``Zrotation``); frames: (F, C) float64 channel values in
-    file order (degrees for rotations); frame_time: s.
+    file order (degrees for rotations); frame_time: s; translation: ``"add"`` (a joint with
+    position channels sits at OFFSET + channels) or ``"replace"`` (the channels are its whole local
+    translation), decided per file by `detect_translation` unless forced.
     """
 
     path: str
@@ -69,6 +71,9 @@ class BVHClip:
     end_site: list
     frames: np.ndarray
     frame_time: float
+    translation: str = "add"  # how position channels combine with OFFSET: "add" | "replace"
+    translation_evidence: str = ""
+    lines: list | None = None  # the file line of each joint's name (errors name it)
 
     @property
     def n_frames(self) -> int:
@@ -101,10 +106,12 @@ def _tokens(text: str):
             yield ln, tok
 
 
-def read_bvh(path) -> BVHClip:
+def read_bvh(path, translation: str = "auto") -> BVHClip:
     """Parse a BVH file. -> `BVHClip`. `BVHError` (``file:line: message``) on any defect:
     truncated hierarchy or MOTION block, channel counts that do not match the hierarchy,
-    non-numeric values, a zero or negative frame time, unknown channel names."""
+    non-numeric values, a zero or negative frame time, unknown channel names, position channels
+    that add to OFFSET in some joints and replace it in others (``translation="auto"``).
+    translation: "auto" (`detect_translation`) | "add" | "replace"."""
     path = Path(path)
     try:
         text = path.read_text(errors="strict")
@@ -112,11 +119,13 @@ def read_bvh(path) -> BVHClip:
         raise BVHError(f"{path}: not a text file ({e.reason} at byte {e.start})") from None
     except OSError as e:
         raise BVHError(f"{path}: cannot read ({e.strerror})") from None
-    return parse_bvh(text, str(path))
+    return parse_bvh(text, str(path), translation)
 
 
-def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
+def parse_bvh(text: str, source: str = "<bvh>", translation: str = "auto") -> BVHClip:
     """`read_bvh` on a string; ``source`` names it in errors."""
+    if translation not in ("auto", "add", "replace"):
+        raise BVHError(f"{source}:1: translation must be auto, add or replace, found {translation!r}")
     lines = text.splitlines()
     toks = list(_tokens(text))
     pos = 0
@@ -148,7 +157,7 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
             raise err(ln, f"{what}: {t!r} is not finite")
         return v
 
-    names, parents, offsets, channels, ends = [], [], [], [], []
+    names, parents, offsets, channels, ends, jlines = [], [], [], [], [], []
     expect("HIERARCHY")
 
     def joint(parent, kind_ln):
@@ -157,6 +166,7 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
             raise err(ln, f"joint name {name!r} appears twice")
         idx = len(names)
         names.append(name)
+        jlines.append(ln)
         parents.append(parent)
         ends.append(False)
         offsets.append(None)
@@ -189,6 +199,7 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
                 expect("Site")
                 ename = f"{name}_end"
                 names.append(ename)
+                jlines.append(ln)
                 parents.append(idx)
                 ends.append(True)
                 channels.append(())
@@ -251,8 +262,51 @@ def parse_bvh(text: str, source: str = "<bvh>") -> BVHClip:
     if not np.all(np.isfinite(frames)):
         i = int(np.flatnonzero(~np.all(np.isfinite(frames), 1))[0])
         raise err(body_lines[i], f"frame {i}: non-finite value")
-    return BVHClip(source, names, parents, np.asarray(offsets, np.float64), channels, ends, frames,
-                   float(frame_time))
+    clip = BVHClip(source, names, parents, np.asarray(offsets, np.float64), channels, ends, frames,
+                   float(frame_time), lines=jlines)
+    if translation == "auto":
+        clip.translation, clip.translation_evidence = detect_translation(clip)
+    else:
+        clip.translation, clip.translation_evidence = translation, "forced (--translation)"
+    return clip
+
+
+def detect_translation(clip: BVHClip, rel_tol: float = 0.02) -> tuple[str, str]:
+    """Whether position channels are an addition to OFFSET ("add", the CC exports) or the joint's
+    whole local translation ("replace", Maya-style rigs such as the Bandai Namco files).
+
+    Evidence comes from joints below a root with position channels and a non-zero OFFSET on
+    those axes: channels equal to OFFSET in (the median) frame say "replace", channels at zero say
+    "add" (within ``rel_tol`` of the OFFSET's length); joints whose channels move on their own (a
+    root's child carrying the root motion, stretch) say nothing. With no evidence both readings
+    agree or nothing tells them apart: "add". -> (mode, evidence). `BVHError` when joints
+    disagree."""
+    votes = {"add": [], "replace": []}
+    for j, (k0, chs) in enumerate(zip(clip.channel_start, clip.channels)):
+        cols = [(n, "XYZ".index(c[0])) for n, c in enumerate(chs) if c.endswith("position")]
+        if clip.parents[j] < 0 or not cols:
+            continue
+        off = clip.offsets[j, [a for _, a in cols]]
+        size = float(np.linalg.norm(off))
+        if size < 1e-9:
+            continue
+        ch = clip.frames[:, [k0 + n for n, _ in cols]]
+        if np.median(np.linalg.norm(ch - off, axis=-1)) <= rel_tol * size:
+            votes["replace"].append(j)
+        elif np.median(np.linalg.norm(ch, axis=-1)) <= rel_tol * size:
+            votes["add"].append(j)
+    line = (lambda j: clip.lines[j]) if clip.lines else (lambda j: 1)
+    if votes["add"] and votes["replace"]:
+        ja, jr = votes["add"][0], votes["replace"][0]
+        raise BVHError(f"{clip.path}:{line(ja)}: mixed position-channel conventions: those of "
+                       f"{clip.names[ja]!r} are zero (an addition to its OFFSET) but those of "
+                       f"{clip.names[jr]!r} (line {line(jr)}) equal its OFFSET (the whole local "
+                       "translation); pass --translation add|replace to read the file one way")
+    if votes["replace"]:
+        return "replace", f"{len(votes['replace'])} joints' position channels equal their OFFSET"
+    if votes["add"]:
+        return "add", f"{len(votes['add'])} joints' position channels are zero"
+    return "add", "no joint below a root tells the readings apart"
 
 
 def _is_float(v) -> bool:
@@ -334,7 +388,8 @@ def matrix_to_euler(order: str, R) -> np.ndarray:
 
 def local_transforms(clip: BVHClip, frames=None):
     """Per-joint local rotations and translations. -> (rot (F, J, 3, 3), trans (F, J, 3)) in file
-    units: trans = OFFSET + the joint's position channels (when it has them)."""
+    units: trans = OFFSET + the joint's position channels (``clip.translation == "add"``) or the
+    channels in place of OFFSET on their axes (``"replace"``)."""
     fr = clip.frames if frames is None else np.asarray(frames, np.float64)
     F, J = fr.shape[0], len(clip.names)
     rot = np.broadcast_to(np.eye(3), (F, J, 3, 3)).copy()
@@ -346,7 +401,11 @@ def local_transforms(clip: BVHClip, frames=None):
             rot[:, j] = euler_to_matrix(order, fr[:, cols])
         for n, c in enumerate(chs):
             if c.endswith("position"):
-                trans[:, j, "XYZ".index(c[0])] += fr[:, k0 + n]
+                a = "XYZ".index(c[0])
+                if clip.translation == "replace":
+                    trans[:, j, a] = fr[:, k0 + n]
+                else:
+                    trans[:, j, a] += fr[:, k0 + n]
     return rot, trans
 
 
@@ -365,11 +424,18 @@ def _lr(template):
             out[smpl] = cands
             continue
         for side, s, S in (("left", "L", "Left"), ("right", "R", "Right")):
-            out[smpl.format(side=side)] = [c.format(s=s, S=S) for c in cands]
+            out[smpl.format(side=side)] = [c if c is None else c.format(s=s, S=S) for c in cands]
     return out
 
 
-# Each SMPL joint: BVH joint candidates, first present wins (each BVH joint used once).
+# SMPL joints a rig may lack (a ``null`` map entry, or ``None`` closing a candidate list): they are
+# interpolated (`_insert_missing`). The IMU joints, the wrists and the limbs that carry them stay required.
+OPTIONAL_JOINTS = ("spine2", "spine3", "neck", "left_collar", "right_collar", "left_foot", "right_foot",
+                   "left_hand", "right_hand")
+
+
+# Each SMPL joint: BVH joint candidates, first present wins (each BVH joint used once); a final
+# None: the joint may be missing (OPTIONAL_JOINTS only).
 SKELETONS = {
     # Character Creator CC_Base rig (iClone exports, the CMU conversion in shared/mocap)
     "cc": _lr({
@@ -385,16 +451,27 @@ SKELETONS = {
     "cmu": _lr({
         "pelvis": ["Hips"], "{side}_hip": ["{S}UpLeg"], "{side}_knee": ["{S}Leg"],
         "{side}_ankle": ["{S}Foot"], "{side}_foot": ["{S}ToeBase", "{S}Toe", "{S}Foot_end"],
-        "spine1": ["LowerBack", "Spine"], "spine2": ["Spine", "Spine1"], "spine3": ["Spine1", "Spine2"],
-        "neck": ["Neck"], "head": ["Head"],
-        "{side}_collar": ["{S}Shoulder"], "{side}_shoulder": ["{S}Arm"], "{side}_elbow": ["{S}ForeArm"],
+        "spine1": ["LowerBack", "Spine"], "spine2": ["Spine", "Spine1", None],
+        "spine3": ["Spine1", "Spine2", None], "neck": ["Neck", None], "head": ["Head"],
+        "{side}_collar": ["{S}Shoulder", None], "{side}_shoulder": ["{S}Arm"], "{side}_elbow": ["{S}ForeArm"],
         "{side}_wrist": ["{S}Hand"],
-        "{side}_hand": ["{S}FingerBase", "{S}HandMiddle1", "{S}HandIndex1", "{S}Hand_end"],
+        "{side}_hand": ["{S}FingerBase", "{S}HandMiddle1", "{S}HandIndex1", "{S}Hand_end", None],
+    }),
+    # Bandai Namco Research Motion Dataset (Maya-style: 6 channels on every joint, two spine joints,
+    # one neck joint, no fingers): SMPL spine2 and the hands are interpolated
+    "bandai": _lr({
+        "pelvis": ["Hips"], "{side}_hip": ["UpperLeg_{s}"], "{side}_knee": ["LowerLeg_{s}"],
+        "{side}_ankle": ["Foot_{s}"], "{side}_foot": ["Toes_{s}", None],
+        "spine1": ["Spine"], "spine2": [None], "spine3": ["Chest"], "neck": ["Neck", None], "head": ["Head"],
+        "{side}_collar": ["Shoulder_{s}", None], "{side}_shoulder": ["UpperArm_{s}"],
+        "{side}_elbow": ["LowerArm_{s}"], "{side}_wrist": ["Hand_{s}"], "{side}_hand": [None],
     }),
     # the project's own SMPL-24 export (joint names = body.JOINT_NAMES)
     "smpl": {n: [n] for n in body.JOINT_NAMES},
 }
-_REST_DEFAULT = {"cc": "cc_tpose", "cmu": "zero", "smpl": "zero"}
+# the rest reference each skeleton defaults to ("auto": the zero pose when it passes the T-pose
+# test, else a T-pose solved from the rig, `rest_pose.solve_tpose`)
+_REST_DEFAULT = {"cc": "cc_tpose", "cmu": "auto", "bandai": "auto", "smpl": "auto"}
 
 
 def _strip(name: str) -> str:
@@ -402,17 +479,19 @@ def _strip(name: str) -> str:
 
 
 def detect_skeleton(clip: BVHClip) -> str:
-    """'cc', 'cmu' or 'smpl' from the joint names; BVHError naming what was seen otherwise."""
+    """'cc', 'cmu', 'bandai' or 'smpl' from the joint names; BVHError naming what was seen otherwise."""
     names = {_strip(n) for n in clip.names}
     if "CC_Base_Hip" in names:
         return "cc"
     if set(body.JOINT_NAMES) <= names:
         return "smpl"
+    if {"Hips", "Spine", "Chest", "UpperLeg_L", "LowerArm_R", "Hand_L", "Hand_R"} <= names:
+        return "bandai"
     if {"Hips", "LeftUpLeg", "LeftForeArm", "RightHand", "Head"} <= names:
         return "cmu"
     shown = ", ".join(sorted(n for n in names if not n.endswith("_end"))[:12])
     raise BVHError(f"{clip.path}:1: cannot tell the skeleton from the joint names ({shown}, ...): "
-                   "pass --skeleton cc|cmu|smpl or a joint map MAP.json")
+                   "pass --skeleton cc|cmu|bandai|smpl or a joint map MAP.json")
 
 
 def load_joint_map(path) -> dict:
@@ -441,35 +520,69 @@ def load_joint_map(path) -> dict:
         if k not in body.JOINT_NAMES:
             raise BVHError(f"{path}:{line_of(k)}: {k!r} is not an SMPL joint (expected one of "
                            f"{', '.join(body.JOINT_NAMES)})")
+        if v is None:
+            if k not in OPTIONAL_JOINTS:
+                raise BVHError(f"{path}:{line_of(k)}: {k!r} cannot be null: only {', '.join(OPTIONAL_JOINTS)} "
+                               "may be missing from a rig (the IMU joints, the wrists and the limbs carrying "
+                               "them are required)")
+            continue
         if not (isinstance(v, str) or (isinstance(v, list) and v and all(isinstance(x, str) for x in v))):
-            raise BVHError(f"{path}:{line_of(k)}: {k!r}: expected a BVH joint name or a list of names, found {v!r}")
+            raise BVHError(f"{path}:{line_of(k)}: {k!r}: expected a BVH joint name, a list of names or null "
+                           f"(a joint the rig lacks), found {v!r}")
     missing = [n for n in body.JOINT_NAMES if n not in m]
     if missing:
-        raise BVHError(f"{path}:1: the joint map has no entry for {', '.join(missing)}")
-    return {"map": {k: [v] if isinstance(v, str) else list(v) for k, v in m.items()}, "rest": rest,
-            "path": str(path), "lines": {k: line_of(k) for k in m}}
+        raise BVHError(f"{path}:1: the joint map has no entry for {', '.join(missing)} (map a joint the "
+                       "rig lacks to null)")
+    return {"map": {k: [None] if v is None else [v] if isinstance(v, str) else list(v) for k, v in m.items()},
+            "rest": rest, "path": str(path), "lines": {k: line_of(k) for k in m}}
+
+
+def present_parents(idx) -> list:
+    """Each mapped SMPL joint's nearest mapped SMPL ancestor (-1 for the pelvis, None for a joint
+    the rig lacks). idx: (24,) BVH joint index or None."""
+    out = []
+    for j in range(24):
+        if idx[j] is None:
+            out.append(None)
+            continue
+        p = body.SMPL_PARENTS[j]
+        while p >= 0 and idx[p] is None:
+            p = body.SMPL_PARENTS[p]
+        out.append(p)
+    return out
 
 
 def resolve_map(clip: BVHClip, cands: dict, source: str = "", lines=None) -> list:
-    """SMPL joint -> BVH joint index (24,), first candidate present and unused."""
-    by_name = {_strip(n): i for i, n in enumerate(clip.names)}
+    """SMPL joint -> BVH joint index (24,), first candidate present and unused; None for an
+    optional joint whose candidates end with None and none is present. Zero-length End Sites
+    (a 0 0 0 OFFSET) are not joints to map."""
+    by_name = {_strip(n): i for i, n in enumerate(clip.names)
+               if not (clip.end_site[i] and not np.any(clip.offsets[i]))}
     used, out = set(), []
     for n in body.JOINT_NAMES:
-        pick = next((by_name[c] for c in cands[n] if c in by_name and by_name[c] not in used), None)
-        if pick is None:
-            where = f"{source}:{(lines or {}).get(n, 1)}" if source else f"{clip.path}:1"
+        pick = next((by_name[c] for c in cands[n] if c is not None and c in by_name and by_name[c] not in used),
+                    None)
+        where = f"{source}:{(lines or {}).get(n, 1)}" if source else f"{clip.path}:1"
+        if pick is None and not (cands[n] and cands[n][-1] is None):
             raise BVHError(f"{where}: SMPL joint {n!r}: none of {cands[n]} is a joint of {clip.path}")
-        used.add(pick)
+        if pick is None and n not in OPTIONAL_JOINTS:
+            raise BVHError(f"{where}: SMPL joint {n!r} is required (it carries an IMU or leads to one): "
+                           f"none of {[c for c in cands[n] if c]} is a joint of {clip.path}")
+        if pick is not None:
+            used.add(pick)
         out.append(pick)
-    # each mapped parent must be an ancestor in the BVH tree
-    for j in range(1, 24):
-        a, p = out[j], out[body.SMPL_PARENTS[j]]
+    # each mapped joint must lie below its nearest mapped SMPL ancestor in the BVH tree
+    for j, pj in enumerate(present_parents(out)):
+        if j == 0 or pj is None:
+            continue
+        a, p = out[j], out[pj]
         k = clip.parents[a]
         while k >= 0 and k != p:
             k = clip.parents[k]
         if k != p:
-            raise BVHError(f"{source or clip.path}:1: {body.JOINT_NAMES[j]} -> {clip.names[a]} is "
-                           f"not below {body.JOINT_NAMES[body.SMPL_PARENTS[j]]} -> {clip.names[p]} in the BVH tree")
+            where = f"{source}:{(lines or {}).get(body.JOINT_NAMES[j], 1)}" if source else f"{clip.path}:1"
+            raise BVHError(f"{where}: {body.JOINT_NAMES[j]} -> {clip.names[a]} is not below "
+                           f"{body.JOINT_NAMES[pj]} -> {clip.names[p]} in the BVH tree")
     return out
 
 
@@ -513,24 +626,35 @@ def rest_frame(clip: BVHClip, rest) -> tuple[np.ndarray, str]:
             for m, c in enumerate(chs):
                 if c.endswith("rotation") and c in vals:
                     fr[0, k0 + m] = vals[c]
-    # the rest is a pose, not a place: no root translation
-    for k0, chs in zip(starts, clip.channels):
+    # the rest is a pose, not a place: every joint at its OFFSET (no root translation)
+    for j, (k0, chs) in enumerate(zip(starts, clip.channels)):
         for m, c in enumerate(chs):
             if c.endswith("position"):
-                fr[0, k0 + m] = 0.0
+                fr[0, k0 + m] = clip.offsets[j, "XYZ".index(c[0])] if clip.translation == "replace" else 0.0
     return fr, desc
 
 
 # ---------------------------------------------------------------------------------- retarget
 _UNITS = ((0.6, 3.0, 1.0, "m"), (40.0, 90.0, 0.0254, "inch"), (90.0, 300.0, 0.01, "cm"))
+# the length unit of CMU's ASF/AMC files (`length 0.45`: 1/0.45 inch), kept by MotionBuilder-
+# friendly conversions: a person's rest head-over-feet is 16-36 of them (0.9-2.0 m)
+CMU_UNIT_M = 0.0254 / 0.45
+_CMU_UNITS = (16.0, 36.0)
 
 
-def _unit_scale(height: float, source: str):
+def _unit_scale(height: float, source: str, skeleton: str = ""):
     for lo, hi, s, name in _UNITS:
         if lo <= height <= hi:
             return s, name
-    raise BVHError(f"{source}:1: the rest pose is {height:.3g} units tall: not a person in m, cm or "
-                   "inches; pass --height M to rescale")
+    as_cmu = height * CMU_UNIT_M
+    if _CMU_UNITS[0] <= height <= _CMU_UNITS[1]:
+        if skeleton == "cmu":
+            return CMU_UNIT_M, "cmu (1/0.45 inch, CMU's ASF length unit)"
+        raise BVHError(f"{source}:1: the rest pose is {height:.3g} units tall: not a person in m, cm or "
+                       f"inches; in CMU's ASF unit (1/0.45 inch) it would be {as_cmu:.2f} m (the "
+                       "unit is taken only for --skeleton cmu): pass --height M to rescale")
+    raise BVHError(f"{source}:1: the rest pose is {height:.3g} units tall: not a person in m, cm, "
+                   "inches or CMU's 1/0.45 inch; pass --height M to rescale")
 
 
 def _axis_to_y(u) -> np.ndarray:
@@ -571,14 +695,15 @@ def _rigid_link(clip: BVHClip, child: int, parent: int) -> bool:
 
 def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, height: float | None = None,
              floor: bool = True, clearance: float = 0.02) -> dict:
-    """Map a BVH clip onto SMPL-24 (module docstring). skeleton: "auto" | "cc" | "cmu" | "smpl" |
-    a joint-map JSON path; rest: None (the skeleton's default) | "zero" | int frame | REST.bvh path.
+    """Map a BVH clip onto SMPL-24 (module docstring). skeleton: "auto" | "cc" | "cmu" | "bandai" |
+    "smpl" | a joint-map JSON path; rest: None (the skeleton's default) | "auto" | "zero" | "cc_tpose"
+    | int frame | REST.bvh path.
 
     -> dict: ``pose`` (T, 24, 3, 3) local rotations, ``root`` (T, 3), ``joints`` (T, 24, 3),
     ``global_rot`` (T, 24, 3, 3), ``offsets`` (24, 3) (row 0 = rest pelvis position above the
-    floor), float64; ``fps``; ``info`` (skeleton, rest, units, up axis, mapped joints, source
-    fps, ``fk_err_max_m``: the largest distance between SMPL FK and the BVH's own joints on the
-    output frames).
+    floor), float64; ``fps``; ``info`` (skeleton, rest, translation convention, units, up axis,
+    mapped and ``interpolated`` joints, source fps, ``fk_err_max_m``: the largest distance between
+    SMPL FK and the BVH's own joints the rig has, on the output frames).
     """
     from .convert.common import Resampler, forward_kinematics_np, orthonormalize
 
@@ -595,9 +720,10 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
     else:
         jm = load_joint_map(skeleton)
         cands, map_src, lines = jm["map"], jm["path"], jm["lines"]
-        rest = (jm["rest"] if jm["rest"] is not None else "zero") if rest is None else rest
+        rest = (jm["rest"] if jm["rest"] is not None else "auto") if rest is None else rest
     idx = resolve_map(clip, cands, map_src, lines)
-    rest_fr, rest_desc = rest_frame(clip, rest)
+    present = [j for j in range(24) if idx[j] is not None]
+    rpar = present_parents(idx)
 
     # resample the clip's channels' rotations and positions to fps first (BVH level), so the
     # SMPL result is compared with the BVH's own FK on the very same frames
@@ -606,16 +732,23 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
     rot = rs.rotations(rot, "rotations")
     trans = rs.positions(trans, "translations")
     G, P = _fk_from_local(clip, rot, trans)
-    Gr, Pr = bvh_forward_kinematics(clip, rest_fr)
-    Gr, Pr = Gr[0], Pr[0]
+    rest_info = {}
+    if rest == "auto":
+        from .rest_pose import rest_auto
+
+        Gr, Pr, rest_desc, rest_info = rest_auto(clip, idx)
+    else:
+        rest_fr, rest_desc = rest_frame(clip, rest)
+        Gr, Pr = bvh_forward_kinematics(clip, rest_fr)
+        Gr, Pr = Gr[0], Pr[0]
 
     # units and up axis, from the rest pose
-    feet = [idx[7], idx[8], idx[10], idx[11]]
+    feet = [idx[j] for j in (7, 8, 10, 11) if idx[j] is not None]
     up_vec = Pr[idx[15]] - Pr[feet].mean(0)
     C = _axis_to_y(up_vec)
     tall = float(np.linalg.norm(up_vec))
     if height is None:
-        scale, unit = _unit_scale(tall, clip.path)
+        scale, unit = _unit_scale(tall, clip.path, skeleton)
     else:
         if not 0.5 <= float(height) <= 2.5:
             raise BVHError(f"{clip.path}:1: --height {height} m is not a person's height (0.5-2.5)")
@@ -628,15 +761,18 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
     lr = Pr[idx[1]] - Pr[idx[2]]
     W = rot_axis(1, math.atan2(lr[2], lr[0]))  # W @ lr has z = 0, x > 0
     Pr_c = Pr @ W.T
-    Gs = G[:, idx] @ np.swapaxes(Gr[idx], -1, -2) @ W.T  # (T, 24, 3, 3) SMPL global rotations
-    Pm = P[:, idx]  # (T, 24, 3) the mapped BVH joints
-    offsets = np.zeros((24, 3))
-    for j in range(1, 24):
-        offsets[j] = Pr_c[idx[j]] - Pr_c[idx[body.SMPL_PARENTS[j]]]
+    ip = [idx[j] for j in present]
+    Gs = np.zeros((G.shape[0], 24, 3, 3))
+    Gs[:, present] = G[:, ip] @ np.swapaxes(Gr[ip], -1, -2) @ W.T  # SMPL global rotations
+    Pm = np.full((G.shape[0], 24, 3), np.nan)
+    Pm[:, present] = P[:, ip]  # the mapped BVH joints
+    offsets = np.zeros((24, 3))  # to the nearest mapped ancestor, for now
+    for j in present[1:]:
+        offsets[j] = Pr_c[idx[j]] - Pr_c[idx[rpar[j]]]
 
     # non-rigid links: correct the parent's rotation towards where its children are
-    kids = {j: [c for c in range(1, 24) if body.SMPL_PARENTS[c] == j] for j in range(24)}
-    for j in range(24):
+    kids = {j: [c for c in present[1:] if rpar[c] == j] for j in present}
+    for j in present:
         soft = [c for c in kids[j] if not _rigid_link(clip, idx[c], idx[j])]
         if not soft:
             continue
@@ -652,33 +788,118 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
             w = np.linalg.norm(offsets[cs], axis=-1)
             Cr = _kabsch(A, B, w / w.sum())
         Gs[:, j] = Cr @ Gs[:, j]
+    Gs, offsets, interpolated = _insert_missing(Gs, offsets, idx, rpar)
     pose = np.empty_like(Gs)
     pose[:, 0] = Gs[:, 0]
     for j in range(1, 24):
         pose[:, j] = np.swapaxes(Gs[:, body.SMPL_PARENTS[j]], -1, -2) @ Gs[:, j]
     pose = orthonormalize(pose)
 
+    rest_full = np.zeros((24, 3))
+    for j in range(1, 24):
+        rest_full[j] = rest_full[body.SMPL_PARENTS[j]] + offsets[j]
+    offsets[0] = (0.0, -rest_full[[7, 8, 10, 11], 1].min() + clearance, 0.0)
     root = Pm[:, 0].copy()
+    _, joints = forward_kinematics_np(offsets, pose, root)
     if floor:
-        low = np.percentile(Pm[:, [7, 8, 10, 11], 1].min(1), 1.0)
+        low = np.percentile(joints[:, [7, 8, 10, 11], 1].min(1), 1.0)
         shift_y = -(low - clearance)
     else:
         shift_y = 0.0
     shift = np.array([-root[0, 0], shift_y, -root[0, 2]])
     root = root + shift
-    offsets[0] = (0.0, -(Pr_c[idx][[7, 8, 10, 11], 1].min() - Pr_c[idx[0], 1]) + clearance, 0.0)
     g_out, joints = forward_kinematics_np(offsets, pose, root)
-    err_j = np.max(np.linalg.norm(joints - (Pm + shift), axis=-1), 0)
+    err_j = np.max(np.linalg.norm(joints[:, present] - (Pm[:, present] + shift), axis=-1), 0)
+    ax = int(np.argmax(np.abs(up_vec)))
     info = {"source": str(clip.path), "skeleton": skeleton if map_src == "" else map_src,
-            "rest": rest_desc, "units": unit, "scale_to_m": scale,
-            "up_axis": "xyz"[int(np.argmax(np.abs(up_vec)))] if up_vec[int(np.argmax(np.abs(up_vec)))] > 0
-            else "-" + "xyz"[int(np.argmax(np.abs(up_vec)))],
+            "rest": rest_desc, "translation": clip.translation,
+            "translation_evidence": clip.translation_evidence, "units": unit, "scale_to_m": scale,
+            "up_axis": ("" if up_vec[ax] > 0 else "-") + "xyz"[ax],
             "source_fps": clip.fps, "fps": float(fps), "n_source_frames": clip.n_frames,
-            "mapped": {n: _strip(clip.names[i]) for n, i in zip(body.JOINT_NAMES, idx)},
-            "fk_err_max_m": float(err_j.max()),
-            "fk_err_joint_m": {n: float(e) for n, e in zip(body.JOINT_NAMES, err_j)}}
+            "mapped": {body.JOINT_NAMES[j]: _strip(clip.names[idx[j]]) for j in present},
+            "interpolated": interpolated, "fk_err_max_m": float(err_j.max()),
+            "fk_err_joint_m": {body.JOINT_NAMES[j]: float(e) for j, e in zip(present, err_j)}}
+    if rest_info:
+        info["rest_solve"] = rest_info
     return {"pose": pose, "root": root, "joints": joints, "global_rot": g_out, "offsets": offsets,
             "fps": float(fps), "info": info}
+
+
+def _twist_angle(Q, d) -> np.ndarray:
+    """Angle (rad) of the twist of rotations Q (..., 3, 3) about the unit axis d (swing-twist)."""
+    from .convert.common import matrix_to_quat_np
+
+    q = matrix_to_quat_np(Q)
+    return np.angle(np.exp(2j * np.arctan2(q[..., 1:] @ d, q[..., 0])))
+
+
+def _axis_angle(d, ang) -> np.ndarray:
+    """Rotations by ``ang`` (...,) about the unit axis d (Rodrigues). -> (..., 3, 3)."""
+    K = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
+    s, c = np.sin(ang)[..., None, None], np.cos(ang)[..., None, None]
+    return np.eye(3) + s * K + (1 - c) * (K @ K)
+
+
+def _insert_missing(Gs, off_red, idx, rpar):
+    """Insert the SMPL joints a rig lacks (docs/real-motion.md, "Sparse rigs").
+
+    A missing joint M between SMPL parent A and the next mapped joint B of its chain sits on the
+    rest segment A-B at SMPL's share of the segment length (``f``). Its global rotation is A's
+    composed with the share ``f`` of the twist of B relative to A about the segment, when B is the
+    only mapped joint hanging from M; any swing of M, or any rotation when other mapped joints
+    hang from it (a missing spine3 carries the neck and both collars), would move a joint the rig
+    has away from where the rig's own FK puts it. A missing leaf (hand, foot) continues its
+    parent's bone (SMPL's offset, turned from SMPL's parent bone onto the rig's, scaled by its
+    length) and takes its parent's rotation.
+
+    Gs: (T, 24, 3, 3) SMPL global rotations of the mapped joints; off_red: (24, 3) offsets of the
+    mapped joints from their nearest mapped ancestor (rpar). -> (Gs, offsets (24, 3) on the full
+    tree, names of the interpolated joints)."""
+    missing = [j for j in range(24) if idx[j] is None]
+    if not missing:
+        return Gs, off_red, []
+    Gs = Gs.copy()
+    R = {}  # rest positions
+    for j in range(24):
+        if idx[j] is not None:
+            R[j] = np.zeros(3) if j == 0 else R[rpar[j]] + off_red[j]
+    kids = {j: [c for c in range(24) if body.SMPL_PARENTS[c] == j] for j in range(24)}
+
+    def hanging(j):  # mapped joints below j through missing joints only
+        out = []
+        for c in kids[j]:
+            out += [c] if idx[c] is not None else hanging(c)
+        return out
+
+    d_len = np.linalg.norm(body.default_offsets(1.75).astype(np.float64), axis=-1)
+    d_def = body.default_offsets(1.75).astype(np.float64)
+    # process parents first; a mapped joint's rest position is known, a missing one's is set here
+    for j in missing:
+        p = body.SMPL_PARENTS[j]
+        path, c = [j], min(kids[j], default=None)
+        while c is not None and idx[c] is None:
+            path.append(c)
+            c = min(kids[c], default=None)
+        if c is None:  # a leaf block: continue the parent's bone
+            gp = body.SMPL_PARENTS[p]
+            seg, seg_def = R[p] - R[gp], d_def[p]
+            turn = min_rot(seg_def, seg)
+            R[j] = R[p] + (np.linalg.norm(seg) / np.linalg.norm(seg_def)) * (turn @ d_def[j])
+            Gs[:, j] = Gs[:, p]
+            continue
+        f = d_len[j] / (d_len[j] + sum(d_len[k] for k in path[1:]) + d_len[c])
+        R[j] = R[p] + f * (R[c] - R[p])
+        if hanging(j) == [c]:
+            d = R[c] - R[j]
+            d = d / np.linalg.norm(d)
+            theta = _twist_angle(np.swapaxes(Gs[:, p], -1, -2) @ Gs[:, c], d)
+            Gs[:, j] = Gs[:, p] @ _axis_angle(d, f * theta)
+        else:
+            Gs[:, j] = Gs[:, p]
+    offsets = np.zeros((24, 3))
+    for j in range(1, 24):
+        offsets[j] = R[j] - R[body.SMPL_PARENTS[j]]
+    return Gs, offsets, [body.JOINT_NAMES[j] for j in missing]
 
 
 def _fk_from_local(clip: BVHClip, rot, trans):
@@ -749,6 +970,6 @@ def _depth_first(clip: BVHClip) -> BVHClip:
     return BVHClip(clip.path, [clip.names[o] for o in order],
                    [-1 if clip.parents[o] < 0 else new[clip.parents[o]] for o in order],
                    clip.offsets[order], [clip.channels[o] for o in order], [clip.end_site[o] for o in order],
-                   cols, clip.frame_time)
+                   cols, clip.frame_time, clip.translation, clip.translation_evidence)
 
 

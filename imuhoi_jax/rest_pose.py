@@ -1,0 +1,285 @@
+"""A T-pose for rigs whose zero pose is not one (``imuhoi convert bvh --rest auto``).
+
+`bvh.retarget` expresses SMPL rotations relative to a rest pose of the rig, so the rest must be
+SMPL's: a T-pose facing +Z, left at +X, palms down. Many rigs record none: the Bandai Namco
+files' zero pose lays every bone along its parent's X axis and no clip holds a T-pose.
+
+`zero_pose_is_tpose` tests the rig's zero pose (spine up, legs down and straight, arms straight
+and level, the left arm on the left hip's side); `solve_tpose` builds a T-pose from the rig where
+it fails:
+
+- **swing**: every mapped bone (a joint towards the next mapped joint of its chain) is turned onto
+  its SMPL T-pose direction: spine, neck up; legs down; collars and arms along +-X; the foot along
+  SMPL's ankle-to-toe direction (forward and down).
+- **twist** about the bone, from the rig itself:
+  - pelvis: the hip line onto +X; chest (spine3): the shoulder line onto +X;
+  - thigh and upper arm: the knee / elbow flexion axis, estimated from the motion (the principal
+    axis of the hinge's rotations away from its straightest frame; signed so that flexion is a
+    positive angle), onto SMPL's: +X for the knees, -Y / +Y for the left / right elbow (the
+    forearm bends forward). Where a hinge hardly moves in the clip (< 20 degrees), the axis is
+    the hip line carried into the thigh / upper arm frame (a standing body's flexion axis);
+  - shin and forearm: the rig's own hinge at its straightest frame, then swung straight;
+  - spine1/spine2, neck, collars, feet, hands, head: the rig's zero rotation relative to the
+    parent, then swung (hands and feet follow forearm and shin).
+
+Joints the map does not use keep their zero local rotation. All in the file's world and units:
+``(global rest rotations (J, 3, 3), rest positions (J, 3))`` of every BVH joint.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import body
+from .rotations_np import mean_rotation
+from .synth_motion import min_rot
+
+TPOSE_TOL_DEG = 20.0  # the zero-pose T-pose test's tolerance on every bone direction
+HINGE_MIN_RANGE_DEG = 20.0  # below this a hinge's flexion axis is not estimated from the motion
+MAX_FRAMES = 600  # frames used for the estimates (evenly spaced)
+
+_X, _Y, _Z = np.eye(3)
+# SMPL T-pose direction of the bone each joint owns (towards its chain child); pelvis and spine3
+# are set by two lines each (`_TRIADS`), leaves follow their parent
+_BONE_TARGET = {
+    "spine1": _Y, "spine2": _Y, "neck": _Y,
+    "left_hip": -_Y, "right_hip": -_Y, "left_knee": -_Y, "right_knee": -_Y,
+    "left_ankle": None, "right_ankle": None,  # SMPL's ankle -> foot direction (filled below)
+    "left_collar": _X, "right_collar": -_X, "left_shoulder": _X, "right_shoulder": -_X,
+    "left_elbow": _X, "right_elbow": -_X, "left_wrist": _X, "right_wrist": -_X,
+}
+_SMPL_DIR = body.default_offsets(1.75).astype(np.float64)
+for _s, _j in (("left", 10), ("right", 11)):
+    _BONE_TARGET[f"{_s}_ankle"] = _SMPL_DIR[_j] / np.linalg.norm(_SMPL_DIR[_j])
+# hinge (owner of the bone above it): (child joint, SMPL flexion axis of the child in the T-pose)
+_HINGES = {"left_hip": ("left_knee", _X), "right_hip": ("right_knee", _X),
+           "left_shoulder": ("left_elbow", -_Y), "right_shoulder": ("right_elbow", _Y)}
+# joints resting at their mean rotation relative to their mapped parent over the clip (a standing
+# body's spine curve, ankle and toe angles)
+_MEAN_REL = ("spine1", "spine2", "spine3", "neck", "left_ankle", "right_ankle", "left_foot", "right_foot")
+# the main chain child of each SMPL joint (spine3 -> neck, not a collar)
+_CHAIN = {j: min((c for c in range(24) if body.SMPL_PARENTS[c] == j), default=None) for j in range(24)}
+_CHAIN[0] = 3  # the pelvis' chain goes up the spine
+J = {n: i for i, n in enumerate(body.JOINT_NAMES)}
+
+
+def _unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _triad(v1, v2, t1, t2) -> np.ndarray:
+    """Rotation R with R v1 = t1 (directions) and R v2 in the half plane of t1 and t2."""
+    def frame(a, b):
+        e1 = _unit(a)
+        e2 = _unit(b - np.dot(b, e1) * e1)
+        return np.stack([e1, e2, np.cross(e1, e2)], 1)
+
+    return frame(t1, t2) @ frame(v1, v2).T
+
+
+def _rotvec(R) -> np.ndarray:
+    """(..., 3, 3) -> rotation vectors (..., 3) (angle in rad times axis)."""
+    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    ang = np.arccos(c)
+    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    axis = v / np.maximum(s, 1e-12)
+    # near 180 degrees the skew part vanishes: the axis from the symmetric part
+    near = (ang > np.pi - 1e-3)
+    if np.any(near):
+        Rn = R[near]
+        d = np.sqrt(np.maximum((np.diagonal(Rn, 0, -2, -1) + 1.0) / 2.0, 0.0))
+        k = np.argmax(d, -1)
+        a = np.take_along_axis(Rn, k[:, None, None], -2)[:, 0] / (2 * np.maximum(d[np.arange(len(k)), k], 1e-12))[:, None]
+        a[np.arange(len(k)), k] = d[np.arange(len(k)), k]
+        axis[near] = _unit(a)
+    return axis * ang[..., None]
+
+
+def _chain_vector(clip, a: int, b: int, trans) -> np.ndarray:
+    """BVH joint b relative to its ancestor a in a's frame, every joint between at zero rotation."""
+    v = np.zeros(3)
+    k = b
+    while k != a:
+        v += trans[k]
+        k = clip.parents[k]
+        if k < 0:
+            raise ValueError(f"{clip.names[b]} is not below {clip.names[a]}")
+    return v
+
+
+def _anchor(idx, j):
+    """The next mapped SMPL joint along j's main chain (None for a leaf)."""
+    c = _CHAIN[j]
+    while c is not None and idx[c] is None:
+        c = _CHAIN[c]
+    return c
+
+
+def _frames(clip):
+    from . import bvh
+
+    stride = max(1, clip.n_frames // MAX_FRAMES)
+    rot, trans = bvh.local_transforms(clip, clip.frames[::stride])
+    return bvh._fk_from_local(clip, rot, trans)
+
+
+def _up_axis(idx, P) -> np.ndarray:
+    """The file's world up (a signed coordinate axis) from the motion: the median head-over-ankles."""
+    u = _unit(P[:, idx[15]] - 0.5 * (P[:, idx[7]] + P[:, idx[8]]))
+    m = np.median(u, 0)
+    k = int(np.argmax(np.abs(m)))
+    e = np.zeros(3)
+    e[k] = np.sign(m[k])
+    return e
+
+
+def zero_pose_is_tpose(clip, idx, tol_deg: float = TPOSE_TOL_DEG) -> tuple[bool, str]:
+    """Is the rig's zero pose a T-pose? -> (verdict, the first failed check or "")."""
+    from . import bvh
+
+    fr, _ = bvh.rest_frame(clip, "zero")
+    _, P = bvh.bvh_forward_kinematics(clip, fr)
+    P = P[0]
+    p = {n: P[idx[i]] for n, i in J.items() if idx[i] is not None}
+    up = p["head"] - 0.5 * (p["left_ankle"] + p["right_ankle"])
+    if np.linalg.norm(up) < 1e-9:
+        return False, "the head is at the feet"
+    up = _unit(up)
+    hip = p["left_hip"] - p["right_hip"]
+    hip = _unit(hip - np.dot(hip, up) * up)
+    cos = np.cos(np.deg2rad(tol_deg))
+
+    def along(a, b, d):
+        return float(np.dot(_unit(p[b] - p[a]), d)) >= cos
+
+    checks = [(along("pelvis", "head", up), "the spine is not up"),
+              (along("left_hip", "left_knee", -up) and along("left_knee", "left_ankle", -up), "the left leg is not down"),
+              (along("right_hip", "right_knee", -up) and along("right_knee", "right_ankle", -up), "the right leg is not down"),
+              (along("left_shoulder", "left_elbow", hip) and along("left_elbow", "left_wrist", hip),
+               "the left arm is not straight out at the left"),
+              (along("right_shoulder", "right_elbow", -hip) and along("right_elbow", "right_wrist", -hip),
+               "the right arm is not straight out at the right")]
+    for ok, why in checks:
+        if not ok:
+            return False, why
+    return True, ""
+
+
+def _hinge_axis(clip, idx, G, P, owner: str, child: str):
+    """Flexion axis of the hinge ``child`` in the frame of ``owner`` (its SMPL parent), signed so
+    that flexion is positive, and the hinge's relative rotation at its straightest frame.
+    -> (axis (3,), R_straight (3, 3), range_deg, "motion" | "hip line")."""
+    a, b = idx[J[owner]], idx[J[child]]
+    tip = idx[_anchor(idx, J[child])]
+    Rrel = np.swapaxes(G[:, a], -1, -2) @ G[:, b]  # (F, 3, 3) the hinge in the owner's frame
+    d_up = _unit(P[:, b] - P[:, a])
+    d_lo = _unit(P[:, tip] - P[:, b])
+    k = int(np.argmax(np.sum(d_up * d_lo, -1)))  # straightest frame
+    rv = _rotvec(Rrel @ Rrel[k].T)
+    rng = float(np.rad2deg(np.linalg.norm(rv, axis=-1).max()))
+    if rng >= HINGE_MIN_RANGE_DEG:
+        w, V = np.linalg.eigh(np.einsum("fi,fj->ij", rv, rv))
+        ax = V[:, -1]
+        if np.mean(rv @ ax) < 0:
+            ax = -ax
+        return ax, Rrel[k], rng, "motion"
+    # a standing body flexes knees about its left direction, hanging elbows about its right
+    hl = _unit(P[:, idx[J["left_hip"]]] - P[:, idx[J["right_hip"]]])
+    ax = _unit(np.einsum("fji,fj->i", G[:, a], hl))
+    return (ax if child.endswith("knee") else -ax), Rrel[k], rng, "hip line"
+
+
+def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
+    """A T-pose of the rig (module docstring). idx: (24,) BVH joint per SMPL joint or None.
+    -> (Gr (J, 3, 3) global rest rotations, Pr (J, 3) rest positions, info)."""
+    from .bvh import _axis_to_y
+
+    G, P = _frames(clip)
+    C = _axis_to_y(_up_axis(idx, P))  # file world -> Y up; targets below are in that frame
+    trans = clip.offsets  # the rest: every joint at its OFFSET
+    smpl_of = {b: j for j, b in enumerate(idx) if b is not None}
+    hinge = {}
+    for owner, (child, _) in _HINGES.items():
+        hinge[owner] = _hinge_axis(clip, idx, G, P, owner, child)
+    # each joint's rest rotation relative to its mapped SMPL parent, where the rig's own is used:
+    # hinges at their straightest frame, spine, neck, feet and toes at their mean over the clip
+    rpar = _mapped_parents(idx)
+    rel = {child: hinge[owner][1] for owner, (child, _) in _HINGES.items()}
+    for name in _MEAN_REL:
+        j = J[name]
+        if idx[j] is not None:
+            rel[name] = mean_rotation(np.swapaxes(G[:, idx[rpar[j]]], -1, -2) @ G[:, idx[j]])
+
+    n = len(clip.names)
+    Gr = np.empty((n, 3, 3))
+    for b in range(n):
+        p = clip.parents[b]
+        parent_g = np.eye(3) if p < 0 else Gr[p]
+        j = smpl_of.get(b)
+        name = None if j is None else body.JOINT_NAMES[j]
+        if name is None:
+            Gr[b] = parent_g  # zero local rotation (above the pelvis: the world frame)
+            continue
+        c = _anchor(idx, j)
+        if name in rel:
+            init = Gr[idx[rpar[j]]] @ rel[name]
+        else:
+            init = parent_g
+        if name == "pelvis":
+            up = _spine_line(clip, idx, rpar, rel, trans)
+            hl = _chain_vector(clip, b, idx[1], trans) - _chain_vector(clip, b, idx[2], trans)
+            Gr[b] = _triad(up, hl, _Y, _X)
+        elif name in _MEAN_REL:
+            Gr[b] = init
+        elif name in _HINGES:
+            ax = hinge[name][0]
+            Gr[b] = _triad(_chain_vector(clip, b, idx[c], trans), ax, _BONE_TARGET[name], _HINGES[name][1])
+        elif c is not None and _BONE_TARGET.get(name) is not None:
+            v = init @ _chain_vector(clip, b, idx[c], trans)
+            Gr[b] = min_rot(v, _BONE_TARGET[name]) @ init
+        else:
+            Gr[b] = init  # leaves and joints whose chain child the rig lacks follow their parent
+    Gr = np.einsum("ij,bjk->bik", C.T, Gr)  # back into the file's world
+    Pr = _rest_positions(clip, Gr, trans)
+    info = {"hinges": {_HINGES[o][0]: {"axis_from": h[3], "range_deg": round(h[2], 1)} for o, h in hinge.items()}}
+    return Gr, Pr, info
+
+
+def _mapped_parents(idx):
+    from .bvh import present_parents
+
+    return present_parents(idx)
+
+
+def _spine_line(clip, idx, rpar, rel, trans) -> np.ndarray:
+    """Pelvis to neck (or head) in the pelvis' frame, the spine in its rest shape (``rel``)."""
+    top = idx[12] if idx[12] is not None else idx[15]
+    chain = [j for j in (3, 6, 9, 12) if idx[j] is not None and idx[j] != top] + [[12, 15][idx[12] is None]]
+    p, R, prev = np.zeros(3), np.eye(3), idx[0]
+    for j in chain:
+        p = p + R @ _chain_vector(clip, prev, idx[j], trans)
+        R = R @ rel.get(body.JOINT_NAMES[j], np.eye(3))
+        prev = idx[j]
+    return p
+
+
+def _rest_positions(clip, Gr, trans) -> np.ndarray:
+    P = np.zeros((len(clip.names), 3))
+    for b, p in enumerate(clip.parents):
+        P[b] = trans[b] if p < 0 else P[p] + Gr[p] @ trans[b]
+    return P
+
+
+def rest_auto(clip, idx):
+    """``--rest auto``: the zero pose when it is a T-pose, else `solve_tpose`.
+    -> (Gr (J, 3, 3), Pr (J, 3), description, info)."""
+    from . import bvh
+
+    ok, why = zero_pose_is_tpose(clip, idx)
+    if ok:
+        fr, _ = bvh.rest_frame(clip, "zero")
+        Gr, Pr = bvh.bvh_forward_kinematics(clip, fr)
+        return Gr[0], Pr[0], "auto: zero pose (a T-pose)", {}
+    Gr, Pr, info = solve_tpose(clip, idx)
+    return Gr, Pr, f"auto: T-pose solved from the rig (zero pose: {why})", info
