@@ -417,5 +417,5 @@ def compose(clip, rng, cfg: ComposeConfig | None = None, obj_name: str | None = 
         "pose": f32(sc.clip.pose), "root": f32(sc.clip.root), "joints": f32(sc.J), "global_rot": f32(sc.G),
         "offsets": f32(sc.clip.offsets), "obj_pos": f32(obj_pos), "obj_rot": f32(sc.R),
         "contact": sc.contact.copy(), "foot_contact": foot, "obj_moving": moving,
-        "object": spec.name, "activity": "+".join(acts), "subject": f"cmu_{clip.subject}",
+        "object": spec.name, "activity": "+".join(acts), "subject": f"cmu_{clip.subject}" if clip.subject.isdigit() else clip.subject,
     }

@@ -99,6 +99,46 @@ def library_meta(path=None) -> dict:
     return _load(str(path or LIBRARY_PATH))[1]
 
 
+def resolve_libraries(libraries=None) -> list[Path]:
+    """Real-motion library files named by a training config: None or [] -> the shipped CMU
+    library; each entry ``"cmu"`` (the shipped one), a ``.npz`` file, or a folder holding one
+    ``*_motion.npz`` (a library built outside the package with its LICENSE and credit,
+    experiments/build_motion_library.py). FileNotFoundError naming the entry otherwise."""
+    out = []
+    for lib in libraries or ["cmu"]:
+        if lib == "cmu":
+            out.append(LIBRARY_PATH)
+            continue
+        p = Path(lib)
+        if p.is_dir():
+            found = sorted(p.glob("*_motion.npz"))
+            if len(found) != 1:
+                raise FileNotFoundError(f"real-motion library {lib}: expected one *_motion.npz in the folder, "
+                                        f"found {len(found)} (build it with experiments/build_motion_library.py)")
+            p = found[0]
+        if not p.is_file():
+            raise FileNotFoundError(f"real-motion library {lib}: no such file or folder (build it with "
+                                    "experiments/build_motion_library.py)")
+        out.append(p)
+    return out
+
+
+def load_libraries(libraries=None, split: str | None = None) -> list[Clip]:
+    """`load_library` over every library of `resolve_libraries` (clips of one split), in order."""
+    return [c for p in resolve_libraries(libraries) for c in load_library(split, p)]
+
+
+def library_credits(libraries=None) -> list[dict]:
+    """Name, credit and license of each library (``meta``: ``name``, ``credit``, ``license``)."""
+    out = []
+    for p in resolve_libraries(libraries):
+        m = library_meta(p)
+        out.append({"path": str(p) if p != LIBRARY_PATH else "imuhoi_jax/assets/cmu_motion.npz",
+                    "name": m.get("name", "cmu"), "credit": m.get("credit", CREDIT),
+                    "license": m.get("license", "CMU Graphics Lab Motion Capture Database terms (free to use)")})
+    return out
+
+
 # ---------------------------------------------------------------------------------- augmentations
 def mirror(c: Clip) -> Clip:
     """Left-right mirror (x -> -x): joints swap sides, rotations are conjugated by diag(-1, 1, 1)."""
@@ -178,13 +218,14 @@ REAL_SPLIT = {"train": "train", "val": "val", "test": "test"}  # dataset split -
 MIN_TRAIN_FRAMES = 126  # a training crop holds one whole 120-frame window
 
 
-def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=None):
-    """A ``dataset.make_sequence`` motion function on the library clips of ``split``: the seed picks
-    a clip (weighted by length), optional augmentation (`augment`), a crop of the requested
-    duration (the whole clip when shorter) and an HOI composition (``compose.compose``)."""
+def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=None, libraries=None):
+    """A ``dataset.make_sequence`` motion function on the library clips of ``split`` (of
+    ``libraries``, `resolve_libraries`): the seed picks a clip (weighted by length), optional
+    augmentation (`augment`), a crop of the requested duration (the whole clip when shorter) and
+    an HOI composition (``compose.compose``)."""
     from .compose import ComposeConfig, compose
 
-    pool = list(clips if clips is not None else load_library(REAL_SPLIT[split]))
+    pool = list(clips if clips is not None else load_libraries(libraries, REAL_SPLIT[split]))
     if not pool:
         raise ValueError(f"real_motion_fn: the library has no clips in split {split!r}")
     cc = compose_config or ComposeConfig()
@@ -210,12 +251,14 @@ def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=
 
 def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: int, seed: int,
                         real_share: float = 0.5, noise=None, train_noise=None, progress: bool = True,
-                        overwrite: bool = False, compose_config=None, name: str = "imuhoi-mixed") -> dict:
+                        overwrite: bool = False, compose_config=None, name: str = "imuhoi-mixed",
+                        libraries=None) -> dict:
     """The training mixture: in each of train / val / test, the first round(n * (1 - real_share))
     sequences are procedural (exactly those of ``dataset.build_dataset`` with the same seed) and
-    the rest real-motion HOI (library clips of that split, subject-disjoint; train clips
-    augmented); ``long`` is procedural. -> manifest (written) with ``real_share`` and each
-    sequence's ``source``."""
+    the rest real-motion HOI (clips of that split of ``libraries``, `resolve_libraries`: the
+    shipped CMU library by default; subject-disjoint; train clips augmented); ``long`` is
+    procedural. -> manifest (written) with ``real_share``, the libraries' credits and licenses,
+    and each sequence's ``source``."""
     import time
 
     from tqdm import tqdm
@@ -235,8 +278,9 @@ def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: 
 
     synth_cfg = SynthConfig()
     cc = compose_config
-    fns = {s: real_motion_fn(s, s == "train", cc) for s in ("train", "val", "test")
+    fns = {s: real_motion_fn(s, s == "train", cc, libraries=libraries) for s in ("train", "val", "test")
            if counts[s] and real_share > 0}
+    credits = library_credits(libraries)
     splits = {s: [] for s in dataset.SPLITS}
     seqs = {}
     t0 = time.perf_counter()
@@ -256,7 +300,7 @@ def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: 
                                             name=nm, motion_fn=fn, noise_seed=sd["noise_seed"], dataset=name)
                 data.save_sequence(seq, out / f"{nm}.npz", validate=False)
                 splits[split].append(nm)
-                seqs[nm] = {"split": split, "source": "cmu" if real else "synth",
+                seqs[nm] = {"split": split, "source": seq.subject.split("_")[0] if real else "synth",
                             "motion_seed": sd["motion_seed"], "noise_seed": sd["noise_seed"],
                             "duration_s": round(seq.duration_s, 6), "n_frames": seq.n_frames,
                             "object": seq.object, "activity": seq.activity, "subject": seq.subject}
@@ -267,12 +311,14 @@ def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: 
 
     manifest = {
         "schema": data.SCHEMA, "name": name,
-        "source": "mixed: imuhoi_jax.synth.generate_motion and imuhoi_jax.compose on the CMU library "
-                  "(imuhoi_jax.realmotion) + imuhoi_jax.imu.synthesize_imus; " + CREDIT,
+        "source": "mixed: imuhoi_jax.synth.generate_motion and imuhoi_jax.compose on the real-motion "
+                  f"libraries {', '.join(c['name'] for c in credits)} (imuhoi_jax.realmotion) + "
+                  "imuhoi_jax.imu.synthesize_imus; " + " ".join(c["credit"] for c in credits),
+        "libraries": credits,
         "created_by": f"imuhoi_jax {__version__} (imuhoi_jax.realmotion.build_mixed_dataset)",
         "fps": FPS, "seed": int(seed), "real_share": float(real_share), "splits": splits,
         "generator": synth_cfg.to_dict(), "compose": (cc or ComposeConfig()).to_dict(),
-        "real_subjects": {s: sorted({c.subject for c in load_library(s)}) for s in ("train", "val", "test")},
+        "real_subjects": {s: sorted({c.subject for c in load_libraries(libraries, s)}) for s in ("train", "val", "test")},
         "noise": {s: (None if z is None else z.to_dict())
                   for s, z in {s: (train_noise if s == "train" else noise) for s in dataset.SPLITS}.items()},
         "durations_s": {"train_val_test": list(dataset.TRAIN_DURATION_S), "long": list(dataset.LONG_DURATION_S)},

@@ -48,11 +48,17 @@ def add_arguments(p):
                    "(a static object away from the body, no contact)")
     g = p.add_argument_group("bvh")
     g.add_argument("--skeleton", default="auto", help="bvh: auto | cc (Character Creator CC_Base) | cmu "
-                   "(MotionBuilder-friendly CMU / Mixamo names) | smpl (this project's export) | MAP.json "
-                   "({SMPL joint: BVH joint}) (default auto, from the joint names)")
-    g.add_argument("--rest", default=None, help="bvh: the rest (T-pose) reference: zero | FRAME (an index "
-                   "of the clip) | REST.bvh (frame 0 of a file of the same rig) (default: cc -> the "
-                   "shipped CC T-pose, cmu/smpl -> zero)")
+                   "(MotionBuilder-friendly CMU / Mixamo names) | bandai (Bandai Namco Research Motion "
+                   "Dataset) | smpl (this project's export) | MAP.json ({SMPL joint: BVH joint or null for a "
+                   "joint the rig lacks}) (default auto, from the joint names)")
+    g.add_argument("--rest", default=None, help="bvh: the rest (T-pose) reference: auto (the zero pose if it "
+                   "is a T-pose, else a T-pose solved from the rig) | zero | FRAME (an index of the clip) | "
+                   "REST.bvh (frame 0 of a file of the same rig) (default: cc -> the shipped CC T-pose, "
+                   "every other rig -> auto)")
+    g.add_argument("--translation", default="auto", choices=("auto", "replace", "add"),
+                   help="bvh: position channels are the joint's whole local translation (replace: Maya-style "
+                   "rigs) or an addition to OFFSET (add) (default auto: decided per file from the joints "
+                   "below the root; a file whose joints disagree is refused)")
     g.add_argument("--height", type=float, default=None, help="bvh: rescale the body to this height, m "
                    "(default: keep the file's size; units are detected: m, cm or inches)")
     g.add_argument("--noise", default="default", choices=("clean", "default", "training"),
@@ -88,6 +94,7 @@ def _main_bvh(args) -> int:
 
     try:
         m = bvh.convert(args.root, args.out, skeleton=args.skeleton, rest=args.rest, height=args.height,
+                        translation=args.translation,
                         fps=args.fps, objects=args.objects or "compose", seed=args.seed, noise=args.noise,
                         overwrite=args.overwrite, progress=not args.quiet)
     except (BVHError, ValueError, FileNotFoundError, FileExistsError) as e:

@@ -31,11 +31,11 @@ def _files(root) -> list[Path]:
     return files
 
 
-def clip_from_bvh(path, skeleton="auto", rest=None, height=None, fps: float = 30.0):
+def clip_from_bvh(path, skeleton="auto", rest=None, height=None, fps: float = 30.0, translation="auto"):
     """A BVH file -> (``realmotion.Clip``, retarget info)."""
     from ..realmotion import Clip
 
-    r = B.retarget(B.read_bvh(path), skeleton=skeleton, rest=rest, fps=fps, height=height)
+    r = B.retarget(B.read_bvh(path, translation), skeleton=skeleton, rest=rest, fps=fps, height=height)
     name = data_name(Path(path).stem)
     return Clip(name, "bvh", "", "test", r["pose"], r["root"], r["offsets"], float(fps)), r["info"]
 
@@ -47,10 +47,13 @@ def data_name(stem: str) -> str:
 
 
 def convert(root, out, skeleton="auto", rest=None, height=None, fps: float = 30.0, objects: str = "compose",
-            seed: int = 0, noise: str = "default", overwrite: bool = False, progress: bool = True) -> dict:
+            seed: int = 0, noise: str = "default", overwrite: bool = False, progress: bool = True,
+            translation: str = "auto") -> dict:
     """Convert every .bvh under ``root`` (or one file) into ``out``. -> the manifest (also written).
 
-    noise: "clean" | "default" | "training" (``imu.NoiseConfig.preset``) for the synthesised IMUs."""
+    noise: "clean" | "default" | "training" (``imu.NoiseConfig.preset``) for the synthesised IMUs;
+    translation: "auto" | "replace" | "add" (`bvh.read_bvh`). ``manifest["clips"][name]`` records
+    the skeleton, rest, translation convention, interpolated joints and the worst FK error."""
     from tqdm import tqdm
 
     from ..compose import ComposeConfig, compose
@@ -64,7 +67,7 @@ def convert(root, out, skeleton="auto", rest=None, height=None, fps: float = 30.
         raise FileExistsError(f"{out}: not empty; pass --overwrite to replace its sequences")
     seqs, infos, names = [], {}, []
     for p in tqdm(files, desc="bvh", unit="clip", disable=not progress):
-        clip, info = clip_from_bvh(p, skeleton, rest, height, fps)
+        clip, info = clip_from_bvh(p, skeleton, rest, height, fps, translation)
         name = clip.name
         k = 2
         while name in names:
