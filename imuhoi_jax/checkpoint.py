@@ -7,8 +7,9 @@ layout, a per-leaf checksum). orbax writes each
 step into a temporary folder and renames it when complete, so a kill mid-save leaves the previous
 step intact. ``config.json`` is written beside the checkpoints.
 
-Shipped weights, ``weights/<name>/``: ``config.json`` (the model config), ``params/`` (an orbax
-checkpoint of the parameter pytree) and ``params.sha256.json`` (one checksum per leaf).
+Shipped weights, ``weights/<name>/`` (package data ``imuhoi_jax._weights``: ``imuhoi_jax.shipped``):
+``config.json`` (the model config), ``params/`` (an orbax checkpoint of the parameter pytree) and
+``params.sha256.json`` (one checksum per leaf).
 
 Every failure is a :class:`CheckpointError` that says which folder and what is wrong: missing,
 truncated or corrupt files, a parameter tree or shapes that do not match the config, a checksum
@@ -163,10 +164,12 @@ def load_params(directory, abstract_params):
 
 
 def load_weights(directory):
-    """Load shipped weights. -> (params, ModelConfig). Raises CheckpointError on any problem."""
+    """Load weights: a folder, or the name of shipped weights (``imuhoi weights`` lists them;
+    :func:`imuhoi_jax.shipped.resolve`). -> (params, ModelConfig). Raises CheckpointError on any problem."""
     from .model import ModelConfig, init_params
+    from .shipped import resolve
 
-    d = Path(directory)
+    d = resolve(directory)
     cfg_path = d / "config.json"
     if not cfg_path.exists():
         raise CheckpointError(f"{d}: no config.json (is this a weights folder? expected config.json and params/)")

@@ -38,6 +38,7 @@ COMMANDS = {
     "calibrate": (14, "sensor-to-bone calibration from a still T-pose / N-pose"),
     "stream": (14, "run the model live on UDP sensor frames, JSON lines out"),
     "export": (14, "export a prediction as BVH motion or a Rerun recording"),
+    "weights": (24, "list the shipped weights"),
 }
 
 
@@ -98,13 +99,33 @@ def _has_module(name: str) -> bool:
     return importlib.util.find_spec(_module_name(name)) is not None
 
 
+def version() -> str:
+    """The installed distribution's version (``importlib.metadata``), else ``imuhoi_jax.__version__``."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version("imuhoi-jax")
+    except PackageNotFoundError:  # a checkout on PYTHONPATH, not installed
+        from imuhoi_jax import __version__
+
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="imuhoi",
         description="IMU-HOI in JAX: human pose, root translation and object trajectory from "
         "6 body IMUs + 1 object IMU, with contact-gated FK/IMU fusion.",
-        epilog="Run `imuhoi <command> --help` for a command's options and an example.",
+        epilog="Run `imuhoi <command> --help` for a command's options and an example. `imuhoi weights` "
+        "lists the shipped weights; every --weights takes one of their names or a folder. Compiled "
+        "programs are kept in a persistent cache ($XDG_CACHE_HOME/imuhoi-jax/jax-cache, default "
+        "~/.cache/...; IMUHOI_NO_COMPILATION_CACHE=1 or --no-compilation-cache turns it off).",
     )
+    parser.add_argument("--version", action="version", version=f"imuhoi {version()}")
+    parser.add_argument("--no-compilation-cache", action="store_true",
+                        help="compile every program afresh: no persistent compilation cache read or written "
+                        "(as IMUHOI_NO_COMPILATION_CACHE=1)")  # fmt: skip
     sub = parser.add_subparsers(dest="command", metavar="<command>")
     for name, (issue, fallback_help) in COMMANDS.items():
         if _has_module(name):
@@ -138,6 +159,9 @@ def _dispatch(parser, args, extra) -> int:
     if extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     mod = importlib.import_module(_module_name(name))
+    from imuhoi_jax import jitcache
+
+    jitcache.setup(disable=args.no_compilation_cache)
     return int(mod.main(args) or 0)
 
 

@@ -289,7 +289,8 @@ def _curve_list(c):
 # ----------------------------------------------------------------------------- evaluate
 def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch_size: int = 8,
              progress: bool = True, curves: bool = False, pad_multiple: int = PAD_MULTIPLE,
-             weighting: str = "frame", on_invalid: str = "error", curve_protocol: str | None = None) -> dict:
+             weighting: str = "frame", on_invalid: str = "error", curve_protocol: str | None = None,
+             fill_batch: bool = False) -> dict:
     """Evaluate ``params`` (``model.init_params`` tree) of ``cfg`` (``model.ModelConfig``) on
     ``sequences`` (``data.Sequence`` objects or mappings of schema-1 arrays with ground truth
     pose, root, obj_pos, contact, obj_rot (or obj_imu_ori), optional joints / offsets).
@@ -297,7 +298,9 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
 
     S0 comes from frame 0 of the ground truth (``inputs.init_from_ground_truth``). protocols: a
     subset of ``PROTOCOLS`` (or "both"); heads: a subset of ``model_heads(cfg)`` (None: all of them). batch_size: sequences per
-    vmapped batch; pad_multiple: padded lengths are multiples of this (frames). weighting:
+    vmapped batch (fill_batch: every batch has batch_size rows, fewer sequences are padded with
+    masked copies, so that evaluations of different sizes share one compiled program; default:
+    min(batch_size, number of sequences) rows); pad_multiple: padded lengths are multiples of this (frames). weighting:
     ``metrics.pool`` weighting of the pooled numbers ("frame" = every valid frame weighs the
     same; "sequence" = the official mean of per-sequence means). on_invalid: "error" (a
     ValueError naming the sequence, frame and sensor of the first invalid IMU sample) or "hold"
@@ -335,7 +338,7 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
     names = [c[0] for c in checked]
     lengths = np.array([c[1] for c in checked])
     N = len(sequences)
-    B = min(int(batch_size), N)
+    B = int(batch_size) if fill_batch else min(int(batch_size), N)
     order = np.argsort(lengths, kind="stable")
     results = [None] * N
     errs = [None] * N

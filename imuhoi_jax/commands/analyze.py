@@ -8,7 +8,7 @@ sensitivity maps, gate weights, per-frame errors), and four figures ``weights.pn
 
 HELP = ("differentiable analysis of the contact-gated fusion: dObjErr/d(beta,tau), sensitivity maps, sweep, "
         "counterfactuals")
-EXAMPLE = "imuhoi analyze --weights weights/default --input data/synth/test_0000.npz --out results/analysis"
+EXAMPLE = "imuhoi analyze --weights imuhoi-v2-real --input data/synth/test_0000.npz --out results/analysis"
 
 
 def _floats(text):
@@ -24,7 +24,7 @@ def _floats(text):
 
 
 def add_arguments(p):
-    p.add_argument("--weights", metavar="DIR", help="weights folder (config.json + params/). Without it the model "
+    p.add_argument("--weights", metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v2-real) or a weights folder (config.json + params/). Without it the model "
                    "has RANDOMLY INITIALISED parameters from --config (or the default config): the analysis then "
                    "shows the machinery, not a trained fusion")  # fmt: skip
     p.add_argument("--config", metavar="FILE", help="model config JSON (ModelConfig fields, or a file with a 'model' "

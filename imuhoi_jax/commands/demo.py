@@ -13,32 +13,34 @@ protocols and all three heads, and writes plots and animations into ``--out``:
 - ``metrics_real.json`` / ``.md``, ``real_demo.gif``, ``real_contact_sheet.png``: the same on fresh
   real-motion test sequences (CMU subject 06, never trained on, HOI composed on the motion);
 - ``demo.glb`` (and ``demo.mp4`` when ffmpeg is installed) when the export module is present.
+
+The weights are the newest shipped (package data, ``imuhoi_jax.shipped``; ``imuhoi weights`` lists
+them) unless ``--weights`` names others; the demo prints their license and credit file. Its
+programs are compiled once each: both test sets are evaluated in batches of the same shape
+(``evaluate(fill_batch=True)``) and the two animated predictions come from one ``model.run``
+program (inputs padded to a common length; the model is causal, so the padding changes no frame).
+``--quick`` (CI) runs 2 + 2 sequences and leaves out the long-sequence curves and the analysis.
 """
 
-from pathlib import Path
+HELP = ("the main job: the newest shipped weights on fresh synthetic and real-motion test data: both metrics "
+        "tables, error curves, analysis figures, animations")  # fmt: skip
+EXAMPLE = "imuhoi demo --out demo_out            # or, smaller and faster: imuhoi demo --quick --out d"
 
-HELP = "the main job: fresh synthetic test data, shipped weights, metrics table, plots, animation"
-EXAMPLE = "imuhoi demo --out demo_out"
-
-WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "weights"
-
-
-def newest_weights(folder=WEIGHTS_DIR) -> Path:
-    """The shipped weights whose name sorts last (DESIGN 11: names sort so that the newest is last)."""
-    names = sorted(p for p in Path(folder).iterdir() if (p / "config.json").exists()) if Path(folder).is_dir() else []
-    return names[-1] if names else Path(folder) / "imuhoi-v2-real"
-
-
-DEFAULT_WEIGHTS = newest_weights()
+QUICK = {"n_test": 2, "n_real": 2, "n_long": 0}
 
 
 def add_arguments(p):
     p.add_argument("--out", default="demo_out", help="output folder (created)")
-    p.add_argument("--weights", default=str(DEFAULT_WEIGHTS), help=f"weights folder (default: the newest shipped, {DEFAULT_WEIGHTS.name})")
-    p.add_argument("--n-test", type=int, default=8, help="number of fresh 5-10 s test sequences (default 8)")
-    p.add_argument("--n-real", type=int, default=4, help="number of fresh real-motion test sequences (CMU "
-                   "subject 06, never trained on, HOI composed on it; default 4)")
-    p.add_argument("--n-long", type=int, default=1, help="number of fresh 60-120 s sequences for the drift curves (default 1)")
+    p.add_argument("--weights", default=None, metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights`) "
+                   "or a weights folder (default: the newest shipped)")  # fmt: skip
+    p.add_argument("--n-test", type=int, default=None, help="number of fresh 5-10 s test sequences (default 8; 2 with --quick)")
+    p.add_argument("--n-real", type=int, default=None, help="number of fresh real-motion test sequences (CMU "
+                   "subject 06, never trained on, HOI composed on it; default 4; 2 with --quick)")
+    p.add_argument("--n-long", type=int, default=None, help="number of fresh 60-120 s sequences for the drift "
+                   "curves (default 1; 0 with --quick)")  # fmt: skip
+    p.add_argument("--quick", action="store_true", help="a smaller demo (CI): 2 synthetic + 2 real-motion test "
+                   "sequences, no long-sequence curves, no analysis figures; still both metrics tables and the "
+                   "animations")  # fmt: skip
     p.add_argument("--seed", type=int, default=777, help="seed of the fresh data (the shipped model was trained on seed 2026)")
     p.add_argument("--no-progress", action="store_true")
 
@@ -51,31 +53,42 @@ def main(args) -> int:
     import numpy as np
 
     import json
+    from pathlib import Path
 
-    from imuhoi_jax import analysis, inputs, model, realmotion
+    from imuhoi_jax import analysis, model, realmotion
     from imuhoi_jax import evaluate as E
     from imuhoi_jax.checkpoint import CheckpointError, load_weights
     from imuhoi_jax.dataset import build_dataset, load_split
     from imuhoi_jax.imu import NoiseConfig
     from imuhoi_jax.render import render_contact_sheet, render_gif
 
+    from imuhoi_jax import shipped
+
+    defaults = QUICK if args.quick else {"n_test": 8, "n_real": 4, "n_long": 1}
+    for k, v in defaults.items():
+        if getattr(args, k) is None:
+            setattr(args, k, v)
+    if args.n_test < 1:
+        raise ValueError(f"--n-test must be >= 1, found {args.n_test}")
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     progress = not args.no_progress
     t0 = time.time()
     try:
-        params, cfg = load_weights(args.weights)
+        wdir = shipped.resolve(args.weights if args.weights is not None else shipped.newest())
+        params, cfg = load_weights(wdir)
     except CheckpointError as e:
         print(f"imuhoi demo: error: {e}\n(train a model with `imuhoi train --config experiments/configs/synthetic.json "
               "--workdir runs/synth-v1` and pass --weights runs/synth-v1/weights)", file=sys.stderr)  # fmt: skip
         return 2
-    print(f"[1/5] weights {args.weights}")
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"[1/5] weights {wdir}")
+    print(f"      {shipped.license_line(wdir)}")
     data = out / "data"
     build_dataset(data, 0, 0, args.n_test, args.n_long, args.seed, noise=NoiseConfig.default(), progress=progress,
                   overwrite=True)  # fmt: skip
     test = load_split(data, "test")
     print(f"[2/5] generated {len(test)} test sequences (seed {args.seed}, test-time sensor noise) in {data}")
-    res = E.evaluate(params, cfg, test, progress=progress)
+    res = E.evaluate(params, cfg, test, progress=progress, fill_batch=True)
     E.write_json(res, out / "metrics.json")
     table = E.format_table(res, title=f"imuhoi demo: {res['n_sequences']} fresh synthetic test sequences, {res['n_frames']} frames")
     (out / "metrics.md").write_text(table + "\n")
@@ -87,7 +100,7 @@ def main(args) -> int:
                                        noise=NoiseConfig.default(), progress=progress, overwrite=True,
                                        name="imuhoi-real-test")
         real = load_split(out / "data_real", "test")
-        rres = E.evaluate(params, cfg, real, progress=progress)
+        rres = E.evaluate(params, cfg, real, progress=progress, fill_batch=True)  # the same program as above
         E.write_json(rres, out / "metrics_real.json")
         table = E.format_table(rres, title=f"imuhoi demo: {rres['n_sequences']} real-motion test sequences (CMU "
                                            f"subject 06, composed HOI), {rres['n_frames']} frames")
@@ -100,22 +113,24 @@ def main(args) -> int:
         E.plot_curves(lres["curves"], out / "curves.png", title="cumulative mean error on long sequences (with root)")
         print(f"[4/5] error-vs-time curves on {len(long)} long sequence(s): {out / 'curves.png'}")
     seq = test[0]
-    init = inputs.init_from_ground_truth(seq)
-    o = jax.jit(model.run, static_argnums=1)(params, cfg, inputs.prepare_inputs(seq, cfg, init), init)
-    pred = o.to_numpy()
+    shown = [seq] + ([max(real, key=lambda q: (q.contact.any(1).mean() > 0.2, q.n_frames))] if real else [])
+    run = jax.jit(model.run, static_argnums=1)  # one program for both: inputs padded to one length
+    T_pad = E.padded_length(max(s.n_frames for s in shown))
+    preds = [_predict(run, params, cfg, s, T_pad) for s in shown]
+    pred = preds[0]
     np.savez(out / f"pred_{seq.name}.npz", **pred)
-    results, arrays = analysis.analyze(params, cfg, seq)
-    (out / "analysis").mkdir(exist_ok=True)
-    (out / "analysis" / "analysis.json").write_text(json.dumps(results, indent=2) + "\n")
-    title = f"{seq.name} ({seq.object} {seq.activity})"
-    written = [f"analysis/{p.name}" for p in analysis.write_figures(arrays, out / "analysis", title)]
+    written = []
+    if not args.quick:
+        results, arrays = analysis.analyze(params, cfg, seq)
+        (out / "analysis").mkdir(exist_ok=True)
+        (out / "analysis" / "analysis.json").write_text(json.dumps(results, indent=2) + "\n")
+        title = f"{seq.name} ({seq.object} {seq.activity})"
+        written += [f"analysis/{p.name}" for p in analysis.write_figures(arrays, out / "analysis", title)]
     render_gif(seq, out / "demo.gif", pred=pred)
     render_contact_sheet(seq, out / "contact_sheet.png", pred=pred)
     written += ["demo.gif", "contact_sheet.png"]
     if real:
-        rs = max(real, key=lambda q: (q.contact.any(1).mean() > 0.2, q.n_frames))
-        ri = inputs.init_from_ground_truth(rs)
-        rp = jax.jit(model.run, static_argnums=1)(params, cfg, inputs.prepare_inputs(rs, cfg, ri), ri).to_numpy()
+        rs, rp = shown[1], preds[1]
         np.savez(out / f"pred_real_{rs.name}.npz", **rp)
         render_gif(rs, out / "real_demo.gif", pred=rp)
         render_contact_sheet(rs, out / "real_contact_sheet.png", pred=rp)
@@ -135,3 +150,21 @@ def main(args) -> int:
     print(f"[5/5] {seq.name}: " + ", ".join(str(out / w) for w in written))
     print(f"done in {time.time() - t0:.0f} s")
     return 0
+
+
+def _predict(run, params, cfg, seq, T_pad: int) -> dict:
+    """``run`` (jitted ``model.run``) on ``seq`` with its inputs padded to ``T_pad`` frames (the
+    last frame repeated), cut back to its own frames: the model is causal, so frame t depends on
+    frames <= t only (tests/test_packaging.py checks this) and every length shares one program."""
+    import jax
+    import numpy as np
+
+    from imuhoi_jax import inputs
+
+    init = inputs.init_from_ground_truth(seq)
+    x = inputs.prepare_inputs(seq, cfg, init)
+    T = seq.n_frames
+    idx = np.minimum(np.arange(T_pad), T - 1)
+    xp = jax.tree.map(lambda a: np.asarray(a)[idx], x)
+    pred = run(params, cfg, xp, init).to_numpy()
+    return {k: (v[:T] if np.ndim(v) and np.shape(v)[0] == T_pad else v) for k, v in pred.items()}

@@ -1,0 +1,180 @@
+"""The shipped weights: package data, found with ``importlib.resources`` (DESIGN 11, 12).
+
+The weights live in the repository's top-level ``weights/<name>/`` folders; ``pyproject.toml``
+maps the package ``imuhoi_jax._weights`` onto that folder, so a wheel carries each of them as
+``imuhoi_jax/_weights/<name>/`` and an editable install finds them in the checkout. Every such
+folder holds ``config.json``, ``params/`` (orbax), ``params.sha256.json``, ``metrics.json`` and
+``LICENSE`` + ``CREDITS.md`` (its training data; weights trained on non-commercial data carry that
+data's license). Names sort so that the newest is last; ``imuhoi demo`` uses it.
+
+``--weights`` (every command) and :func:`imuhoi_jax.checkpoint.load_weights` take a folder or a
+shipped name (:func:`resolve`: an existing path wins). This module imports no JAX.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import json
+import os
+from pathlib import Path
+
+PACKAGE = "imuhoi_jax._weights"
+
+# the first line of a LICENSE file -> its SPDX identifier (anything else is shown as written)
+_SPDX = {
+    "mit license": "MIT",
+    "attribution-noncommercial 4.0 international": "CC-BY-NC-4.0",
+    "creative commons attribution-noncommercial 4.0 international": "CC-BY-NC-4.0",
+    "creative commons attribution-noncommercial 4.0 international public license": "CC-BY-NC-4.0",
+    "attribution 4.0 international": "CC-BY-4.0",
+    "apache license": "Apache-2.0",
+}
+
+
+def root() -> Path | None:
+    """The folder that holds the shipped ``<name>/`` weights folders, or None when there is none.
+
+    ``importlib.resources`` on ``imuhoi_jax._weights`` (a wheel's ``site-packages/imuhoi_jax/
+    _weights``, an editable install's ``weights/``); without any install (a checkout on
+    ``PYTHONPATH``) the checkout's ``weights/`` beside the package."""
+    try:
+        found = importlib.resources.files(PACKAGE)
+    except ModuleNotFoundError:
+        found = None
+    if found is not None:
+        try:
+            p = Path(os.fspath(found))
+        except TypeError:  # not on a file system (a zipped install): orbax needs real files
+            raise RuntimeError(f"{PACKAGE} is not installed as files ({found!r}); install the wheel unzipped") from None
+        if p.is_dir():
+            return p
+    checkout = Path(__file__).resolve().parents[1] / "weights"
+    return checkout if (checkout / "__init__.py").is_file() else None
+
+
+def names() -> list[str]:
+    """The shipped weights' names, sorted: the newest is last."""
+    r = root()
+    if r is None:
+        return []
+    return sorted(p.name for p in r.iterdir() if p.is_dir() and (p / "config.json").is_file())
+
+
+def newest() -> str:
+    """The name of the newest shipped weights (the last in sort order): ``imuhoi demo``'s default."""
+    n = names()
+    if not n:
+        from .checkpoint import CheckpointError
+
+        raise CheckpointError(f"no shipped weights found (looked for {PACKAGE} with importlib.resources and in "
+                              "the checkout's weights/); pass --weights FOLDER")  # fmt: skip
+    return n[-1]
+
+
+def path(name: str) -> Path:
+    """The folder of the shipped weights ``name`` (CheckpointError naming the shipped ones if unknown)."""
+    if name in names():
+        return root() / name
+    from .checkpoint import CheckpointError
+
+    raise CheckpointError(f"{name}: no shipped weights of that name ({_listing()})")
+
+
+def resolve(spec) -> Path:
+    """A ``--weights`` value -> its folder: an existing path as it is, else a shipped name.
+
+    Raises CheckpointError (one line, listing the shipped names) when it is neither."""
+    p = Path(os.fspath(spec)).expanduser()
+    if p.exists():
+        return p
+    s = os.fspath(spec)
+    if s in names():
+        return root() / s
+    from .checkpoint import CheckpointError
+
+    raise CheckpointError(f"{s}: no such weights folder and no shipped weights of that name ({_listing()})")
+
+
+def _listing() -> str:
+    n = names()
+    return f"shipped: {', '.join(n)}; `imuhoi weights` describes them" if n else "no weights are shipped with this install"
+
+
+def license_of(folder) -> str:
+    """The license of a weights folder: the SPDX id of its ``LICENSE`` (the file's first line when
+    not a known one), else a ``License:`` line of its ``CREDITS.md``, else ``"unknown"``."""
+    d = Path(folder)
+    lic = d / "LICENSE"
+    if lic.is_file():
+        first = next((ln.strip() for ln in lic.read_text(errors="replace").splitlines() if ln.strip()), "")
+        key = first.lower().rstrip(".").lstrip("# ").strip()
+        return _SPDX.get(key, first or "unknown")
+    credits = d / "CREDITS.md"
+    if credits.is_file():
+        for ln in credits.read_text(errors="replace").splitlines():
+            if ln.lower().startswith("license:"):
+                return ln.split(":", 1)[1].strip().split(" (")[0].rstrip(".") or "unknown"
+    return "unknown"
+
+
+def training_data(folder) -> str:
+    """What a weights folder was trained on: the ``Training data:`` paragraph of its ``CREDITS.md``,
+    else the name and size of the training set in ``dataset.json``, else ``"unknown"``."""
+    d = Path(folder)
+    credits = d / "CREDITS.md"
+    if credits.is_file():
+        para, on = [], False
+        for ln in credits.read_text(errors="replace").splitlines():
+            if ln.lower().startswith("training data:"):
+                on, ln = True, ln.split(":", 1)[1]
+            elif on and not ln.strip():
+                break
+            if on:
+                para.append(ln.strip())
+        if para:
+            return " ".join(" ".join(para).split())
+    ds = d / "dataset.json"
+    if ds.is_file():
+        try:
+            t = json.loads(ds.read_text()).get("training", {})
+            return f"{t.get('name', '?')} (seed {t.get('seed', '?')}, {t.get('n_sequences', {}).get('train', '?')} training sequences)"
+        except (ValueError, AttributeError):
+            pass
+    return "unknown"
+
+
+def headline(folder) -> list[dict]:
+    """The headline figures of a weights folder's ``metrics.json``: per test set (synthetic, and real
+    motion when evaluated), the fusion head with the model's own root: Obj / HOI / Pos / Ang / Trans Err."""
+    m = Path(folder) / "metrics.json"
+    if not m.is_file():
+        return []
+    try:
+        res = json.loads(m.read_text())
+    except ValueError:
+        return []
+    rows = []
+    for label, r in (("synthetic test", res), ("real-motion test", res.get("real_test"))):
+        f = ((r or {}).get("protocols", {}).get("with_root", {}) or {}).get("fusion")
+        if not f:
+            continue
+        rows.append({"test_set": label, "n_sequences": r.get("n_sequences"), "n_frames": r.get("n_frames"),
+                     **{k: f.get(k) for k in ("obj_err_cm", "hoi_err_cm", "pos_err_cm", "ang_err_deg", "trans_err_cm")}})  # fmt: skip
+    return rows
+
+
+def describe(folder) -> dict:
+    """Name, folder, license, credit file, training data and headline figures of a weights folder."""
+    d = Path(folder)
+    credits = d / "CREDITS.md"
+    return {"name": d.name, "path": str(d), "license": license_of(d),
+            "license_file": str(d / "LICENSE") if (d / "LICENSE").is_file() else None,
+            "credits": str(credits) if credits.is_file() else None,
+            "training_data": training_data(d), "metrics": headline(d)}  # fmt: skip
+
+
+def license_line(folder) -> str:
+    """One line for a command that runs these weights: name, license, credit file."""
+    info = describe(folder)
+    credit = info["credits"] or "no CREDITS.md"
+    return f"weights {info['name']}: license {info['license']}, training data and credits: {credit}"
