@@ -636,6 +636,7 @@ def rest_frame(clip: BVHClip, rest) -> tuple[np.ndarray, str]:
 
 # ---------------------------------------------------------------------------------- retarget
 _UNITS = ((0.6, 3.0, 1.0, "m"), (40.0, 90.0, 0.0254, "inch"), (90.0, 300.0, 0.01, "cm"))
+MAX_FK_ERR_M = 0.05  # a retarget whose FK misses the rig's own joints by more is refused, not written
 # the length unit of CMU's ASF/AMC files (`length 0.45`: 1/0.45 inch), kept by MotionBuilder-
 # friendly conversions: a person's rest head-over-feet is 16-36 of them (0.9-2.0 m)
 CMU_UNIT_M = 0.0254 / 0.45
@@ -810,6 +811,11 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
     root = root + shift
     g_out, joints = forward_kinematics_np(offsets, pose, root)
     err_j = np.max(np.linalg.norm(joints[:, present] - (Pm[:, present] + shift), axis=-1), 0)
+    if err_j.max() > MAX_FK_ERR_M:
+        bad = body.JOINT_NAMES[present[int(np.argmax(err_j))]]
+        raise BVHError(f"{clip.path}:1: the SMPL skeleton misses the rig's own {bad} by {err_j.max():.2f} m "
+                       f"(more than {MAX_FK_ERR_M} m): the rest pose, joint map or position-channel reading "
+                       f"({clip.translation}, {clip.translation_evidence}) does not fit this file")
     ax = int(np.argmax(np.abs(up_vec)))
     info = {"source": str(clip.path), "skeleton": skeleton if map_src == "" else map_src,
             "rest": rest_desc, "translation": clip.translation,

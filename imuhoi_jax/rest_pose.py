@@ -31,11 +31,11 @@ from __future__ import annotations
 import numpy as np
 
 from . import body
-from .rotations_np import mean_rotation
 from .synth_motion import min_rot
 
 TPOSE_TOL_DEG = 20.0  # the zero-pose T-pose test's tolerance on every bone direction
 HINGE_MIN_RANGE_DEG = 20.0  # below this a hinge's flexion axis is not estimated from the motion
+HINGE_SNAP_DEG = 20.0  # an estimated flexion axis this close to a joint axis is that axis
 MAX_FRAMES = 600  # frames used for the estimates (evenly spaced)
 
 _X, _Y, _Z = np.eye(3)
@@ -54,9 +54,9 @@ for _s, _j in (("left", 10), ("right", 11)):
 # hinge (owner of the bone above it): (child joint, SMPL flexion axis of the child in the T-pose)
 _HINGES = {"left_hip": ("left_knee", _X), "right_hip": ("right_knee", _X),
            "left_shoulder": ("left_elbow", -_Y), "right_shoulder": ("right_elbow", _Y)}
-# joints resting at their mean rotation relative to their mapped parent over the clip (a standing
-# body's spine curve, ankle and toe angles)
-_MEAN_REL = ("spine1", "spine2", "spine3", "neck", "left_ankle", "right_ankle", "left_foot", "right_foot")
+# joints resting at the rig's zero rotation relative to their parent, unswung (the rig's spine
+# curve; toes follow the foot)
+_ZERO_REL = ("spine1", "spine2", "spine3", "neck", "left_foot", "right_foot")
 # the main chain child of each SMPL joint (spine3 -> neck, not a collar)
 _CHAIN = {j: min((c for c in range(24) if body.SMPL_PARENTS[c] == j), default=None) for j in range(24)}
 _CHAIN[0] = 3  # the pelvis' chain goes up the spine
@@ -177,17 +177,28 @@ def _hinge_axis(clip, idx, G, P, owner: str, child: str):
     d_lo = _unit(P[:, tip] - P[:, b])
     k = int(np.argmax(np.sum(d_up * d_lo, -1)))  # straightest frame
     rv = _rotvec(Rrel @ Rrel[k].T)
+    # flexion is about an axis across the limb: the twist about the lower bone (pronation, tibial
+    # rotation) is taken out before the principal axis
+    bone = _unit(Rrel[k] @ _chain_vector(clip, b, tip, clip.offsets))
+    rv = rv - np.outer(rv @ bone, bone)
     rng = float(np.rad2deg(np.linalg.norm(rv, axis=-1).max()))
     if rng >= HINGE_MIN_RANGE_DEG:
         w, V = np.linalg.eigh(np.einsum("fi,fj->ij", rv, rv))
-        ax = V[:, -1]
+        ax, src = V[:, -1], "motion"
         if np.mean(rv @ ax) < 0:
             ax = -ax
-        return ax, Rrel[k], rng, "motion"
-    # a standing body flexes knees about its left direction, hanging elbows about its right
-    hl = _unit(P[:, idx[J["left_hip"]]] - P[:, idx[J["right_hip"]]])
-    ax = _unit(np.einsum("fji,fj->i", G[:, a], hl))
-    return (ax if child.endswith("knee") else -ax), Rrel[k], rng, "hip line"
+    else:
+        # a standing body flexes knees about its left direction, hanging elbows about its right
+        hl = _unit(P[:, idx[J["left_hip"]]] - P[:, idx[J["right_hip"]]])
+        ax = _unit(np.einsum("fji,fj->i", G[:, a], hl))
+        ax, src = (ax if child.endswith("knee") else -ax), "hip line"
+    # rigs hinge about one of their joint's axes: snap to it when close, so that every clip of a
+    # rig gets the same rest
+    k_ax = int(np.argmax(np.abs(ax)))
+    if np.abs(ax[k_ax]) >= np.cos(np.deg2rad(HINGE_SNAP_DEG)):
+        ax = np.sign(ax[k_ax]) * np.eye(3)[k_ax]
+        src += f", snapped to the joint's {'xyz'[k_ax]} axis"
+    return ax, Rrel[k], rng, src
 
 
 def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -202,14 +213,9 @@ def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
     hinge = {}
     for owner, (child, _) in _HINGES.items():
         hinge[owner] = _hinge_axis(clip, idx, G, P, owner, child)
-    # each joint's rest rotation relative to its mapped SMPL parent, where the rig's own is used:
-    # hinges at their straightest frame, spine, neck, feet and toes at their mean over the clip
+    # the hinges' rest relative to their mapped SMPL parent: the rig's own at its straightest frame
     rpar = _mapped_parents(idx)
     rel = {child: hinge[owner][1] for owner, (child, _) in _HINGES.items()}
-    for name in _MEAN_REL:
-        j = J[name]
-        if idx[j] is not None:
-            rel[name] = mean_rotation(np.swapaxes(G[:, idx[rpar[j]]], -1, -2) @ G[:, idx[j]])
 
     n = len(clip.names)
     Gr = np.empty((n, 3, 3))
@@ -227,10 +233,10 @@ def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
         else:
             init = parent_g
         if name == "pelvis":
-            up = _spine_line(clip, idx, rpar, rel, trans)
+            up = _spine_line(clip, idx, trans)
             hl = _chain_vector(clip, b, idx[1], trans) - _chain_vector(clip, b, idx[2], trans)
             Gr[b] = _triad(up, hl, _Y, _X)
-        elif name in _MEAN_REL:
+        elif name in _ZERO_REL:
             Gr[b] = init
         elif name in _HINGES:
             ax = hinge[name][0]
@@ -252,16 +258,10 @@ def _mapped_parents(idx):
     return present_parents(idx)
 
 
-def _spine_line(clip, idx, rpar, rel, trans) -> np.ndarray:
-    """Pelvis to neck (or head) in the pelvis' frame, the spine in its rest shape (``rel``)."""
+def _spine_line(clip, idx, trans) -> np.ndarray:
+    """Pelvis to neck (or head) in the pelvis' frame, the spine at the rig's zero pose."""
     top = idx[12] if idx[12] is not None else idx[15]
-    chain = [j for j in (3, 6, 9, 12) if idx[j] is not None and idx[j] != top] + [[12, 15][idx[12] is None]]
-    p, R, prev = np.zeros(3), np.eye(3), idx[0]
-    for j in chain:
-        p = p + R @ _chain_vector(clip, prev, idx[j], trans)
-        R = R @ rel.get(body.JOINT_NAMES[j], np.eye(3))
-        prev = idx[j]
-    return p
+    return _chain_vector(clip, idx[0], top, trans)
 
 
 def _rest_positions(clip, Gr, trans) -> np.ndarray:

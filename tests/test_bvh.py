@@ -20,7 +20,10 @@ from imuhoi_jax import body, bvh
 from imuhoi_jax.convert.common import Resampler
 
 FIXTURE = Path(__file__).parent / "fixtures" / "bvh" / "cmu_005_15_cut.bvh"
+BANDAI_FIXTURES = sorted((Path(__file__).parent / "fixtures" / "bvh").glob("bandai_*_cut.bvh"))
+BANDAI_WALK = Path(__file__).parent / "fixtures" / "bvh" / "bandai_walk_normal_001_cut.bvh"
 SHARED_MOCAP = Path(__file__).resolve().parents[2] / "shared" / "mocap" / "cmu"
+SHARED_BANDAI = SHARED_MOCAP.parent / "bandai"
 FK_TOL_M = 0.01  # the issue's bound: SMPL FK of the result vs the BVH's own joints, every frame
 ROUND_TRIP_TOL_M = 1e-4
 
@@ -63,12 +66,23 @@ def _project_fk(r, bucket=1024):
 
 def _bvh_joints(clip, r, fps=30.0):
     """The BVH's own FK of the mapped joints, on the output frames, in the result's frame:
-    units, up axis and the result's translation (fitted: one offset for the whole clip)."""
+    units, up axis and the result's translation (fitted: one offset for the whole clip). Joints
+    the rig lacks (``info["interpolated"]``) are NaN."""
     _, P = bvh.bvh_forward_kinematics(clip)
     P = Resampler(clip.n_frames, clip.fps, fps).positions(P)
-    idx = [clip.index(r["info"]["mapped"][n]) for n in body.JOINT_NAMES]
-    P = P[:, idx] * r["info"]["scale_to_m"]
-    return P - (P[0, 0] - r["joints"][0, 0])
+    out = np.full((P.shape[0], 24, 3), np.nan)
+    for j, n in enumerate(body.JOINT_NAMES):
+        if n in r["info"]["mapped"]:
+            out[:, j] = P[:, clip.index(r["info"]["mapped"][n])] * r["info"]["scale_to_m"]
+    ax = r["info"]["up_axis"]
+    e = np.eye(3)["xyz".index(ax[-1])] * (-1.0 if ax.startswith("-") else 1.0)
+    out = out @ bvh._axis_to_y(e).T
+    return out - (out[0, 0] - r["joints"][0, 0])
+
+
+def _fk_err(clip, r, fps=30.0):
+    """Max distance between the project's JAX FK of the result and the BVH's own joints it maps."""
+    return float(np.nanmax(np.linalg.norm(_project_fk(r) - _bvh_joints(clip, r, fps), axis=-1)))
 
 
 def test_parse_real_file():
@@ -269,3 +283,277 @@ def test_cli_convert_bvh(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "zbad.bvh:18:" in r.stderr and "Traceback" not in r.stderr
     assert not out2.exists()
+
+
+# ------------------------------------------------------------ Maya-style and sparse rigs (issue 22)
+def _rotvec(R):
+    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(R.shape[:-2] + (3,))
+
+
+def _six_channels(clip, mode):
+    """Every joint with position channels: the Maya-style rig ("replace": the channels hold OFFSET
+    below the root, the root's the absolute position) or the additive one ("add": zeros below)."""
+    pos = ("Xposition", "Yposition", "Zposition")
+    cols, chans = [], []
+    for j, (k0, chs) in enumerate(zip(clip.channel_start, clip.channels)):
+        if clip.end_site[j]:
+            chans.append(())
+            continue
+        rot = [c for c in chs if c.endswith("rotation")]
+        vals = {c: clip.frames[:, k0 + n] for n, c in enumerate(chs)}
+        T = clip.n_frames
+        if clip.parents[j] < 0:
+            p = np.stack([vals[c] for c in pos], 1) + (clip.offsets[j] if mode == "replace" else 0.0)
+        else:
+            p = np.broadcast_to(clip.offsets[j] if mode == "replace" else np.zeros(3), (T, 3))
+        cols.append(np.concatenate([p, np.stack([vals[c] for c in rot], 1)], 1))
+        chans.append(pos + tuple(rot))
+    return bvh.BVHClip(clip.path, clip.names, clip.parents, clip.offsets, chans, clip.end_site,
+                       np.concatenate(cols, 1), clip.frame_time)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), mode=st.sampled_from(["replace", "add"]))
+def test_translation_conventions_detected_and_read(tmp_path_factory, seed, mode):
+    """The same motion written with either position-channel convention is detected and comes back
+    as the same SMPL motion (bones not doubled)."""
+    off, pose, root = _smpl_motion(T=5, seed=seed)
+    p = tmp_path_factory.mktemp("tr") / "m.bvh"
+    bvh.write_bvh(p, _six_channels(bvh.smpl_clip(off, pose, root, 30.0), mode), precision=8)
+    c = bvh.read_bvh(p)
+    assert c.translation == mode
+    r = bvh.retarget(c, floor=False)
+    ref = np.asarray(body.forward_kinematics(off, pose, root)[1])
+    np.testing.assert_allclose(r["joints"] - r["joints"][0, 0] + ref[0, 0], ref, atol=ROUND_TRIP_TOL_M)
+    assert r["info"]["translation"] == mode
+
+
+def test_mixed_translation_conventions_refused(tmp_path):
+    off, pose, root = _smpl_motion(T=4)
+    clip = _six_channels(bvh.smpl_clip(off, pose, root, 30.0), "add")
+    j = clip.index("left_knee")  # this joint's channels hold its OFFSET, every other joint's zeros
+    k0 = clip.channel_start[j]
+    clip.frames[:, k0:k0 + 3] = clip.offsets[j]
+    bvh.write_bvh(tmp_path / "mixed.bvh", clip)
+    with pytest.raises(bvh.BVHError) as e:
+        bvh.read_bvh(tmp_path / "mixed.bvh")
+    msg = str(e.value)
+    line = 1 + next(i for i, ln in enumerate((tmp_path / "mixed.bvh").read_text().splitlines()) if "JOINT left_hip" in ln)
+    assert msg.startswith(f"{tmp_path / 'mixed.bvh'}:{line}:") and "left_knee" in msg and "--translation" in msg
+    # forced, it reads (the user decided)
+    assert bvh.read_bvh(tmp_path / "mixed.bvh", translation="add").translation == "add"
+
+
+def _drop_joints(clip, drop):
+    """``clip`` without the joints named in ``drop`` (their local rotation must be identity): each
+    dropped joint's children hang from its parent at OFFSET sums; a dropped leaf leaves an End Site."""
+    keep = [i for i, n in enumerate(clip.names) if n not in drop and not (clip.end_site[i] and clip.names[clip.parents[i]] in drop)]
+    new_parent, offs = [], []
+    for i in keep:
+        p, o = clip.parents[i], clip.offsets[i].copy()
+        while p >= 0 and clip.names[p] in drop:
+            o += clip.offsets[p]
+            p = clip.parents[p]
+        new_parent.append(-1 if p < 0 else keep.index(p))
+        offs.append(o)
+    cols = [clip.frames[:, k0:k0 + len(clip.channels[i])] for i, k0 in zip(range(len(clip.names)), clip.channel_start) if i in keep]
+    names, ends, chans = [clip.names[i] for i in keep], [clip.end_site[i] for i in keep], [clip.channels[i] for i in keep]
+    # a kept joint that lost all its children gets an End Site along its bone
+    for i, n in enumerate(list(names)):
+        if not ends[i] and i not in new_parent:
+            names.append(f"{n}_end"), new_parent.append(i), offs.append(np.array([0.0, 0.05, 0.0]))
+            ends.append(True), chans.append(())
+    return bvh._depth_first(bvh.BVHClip("<drop>", names, new_parent, np.asarray(offs), chans, ends,
+                                        np.concatenate(cols, 1), clip.frame_time))
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 10_000), drop=st.sets(st.sampled_from(bvh.OPTIONAL_JOINTS), min_size=1))
+def test_sparse_rig_joints_land_where_the_rig_puts_them(tmp_path_factory, seed, drop):
+    """A rig lacking any of the optional joints (map entries null): every joint it has lands exactly
+    where its own FK puts it; the missing ones sit on their segment (middle) or continue their
+    parent's bone (leaves), with a pure twist share about the segment."""
+    off, pose, root = _smpl_motion(T=6, seed=seed)
+    for n in drop:
+        pose[:, body.JOINT_NAMES.index(n)] = np.eye(3)
+    clip = _drop_joints(bvh.smpl_clip(off, pose, root, 30.0), drop)
+    p = tmp_path_factory.mktemp("sparse")
+    bvh.write_bvh(p / "s.bvh", clip, precision=9)
+    m = {n: (None if n in drop else n) for n in body.JOINT_NAMES}
+    (p / "map.json").write_text(json.dumps(m, indent=1))
+    c = bvh.read_bvh(p / "s.bvh")
+    r = bvh.retarget(c, skeleton=str(p / "map.json"), rest="zero", floor=False)
+    assert sorted(r["info"]["interpolated"]) == sorted(drop)
+    assert _fk_err(c, r) < 1e-5
+    rest = np.zeros((24, 3))
+    for j in range(1, 24):
+        rest[j] = rest[body.SMPL_PARENTS[j]] + r["offsets"][j]
+    for n in drop:
+        j = body.JOINT_NAMES.index(n)
+        par = body.SMPL_PARENTS[j]
+        local = r["pose"][:, j]
+        kids = [k for k in range(24) if body.SMPL_PARENTS[k] == j]
+        if kids and len([k for k in kids if body.JOINT_NAMES[k] not in drop]) == len(kids) == 1:
+            seg = rest[kids[0]] - rest[par]  # on the segment between its neighbours
+            np.testing.assert_allclose(np.cross(r["offsets"][j], seg), 0.0, atol=1e-9)
+            assert 0 < np.dot(r["offsets"][j], seg) < np.dot(seg, seg)
+            rv = _rotvec(local)  # only a twist about the segment
+            np.testing.assert_allclose(np.cross(rv, seg / np.linalg.norm(seg)), 0.0, atol=1e-6)
+
+
+def test_joint_map_null_entries_checked(tmp_path):
+    off, pose, root = _smpl_motion(T=3)
+    bvh.write_bvh(tmp_path / "m.bvh", bvh.smpl_clip(off, pose, root, 30.0))
+    m = {n: n for n in body.JOINT_NAMES} | {"left_elbow": None}
+    text = json.dumps(m, indent=1)
+    (tmp_path / "map.json").write_text(text)
+    line = 1 + next(i for i, s in enumerate(text.splitlines()) if "left_elbow" in s)
+    with pytest.raises(bvh.BVHError, match=f"map.json:{line}: 'left_elbow' cannot be null"):
+        bvh.load_joint_map(tmp_path / "map.json")
+    # wrongly nested: the left collar mapped to a joint that is not below spine3
+    m = {n: n for n in body.JOINT_NAMES} | {"left_collar": "left_hip", "left_hip": "left_collar"}
+    text = json.dumps(m, indent=1)
+    (tmp_path / "map.json").write_text(text)
+    with pytest.raises(bvh.BVHError, match=r"map.json:\d+: .* is not below"):
+        bvh.retarget(bvh.read_bvh(tmp_path / "m.bvh"), skeleton=str(tmp_path / "map.json"))
+
+
+# ------------------------------------------------------------------- the Bandai Namco rig (fixtures)
+@pytest.mark.parametrize("path", BANDAI_FIXTURES, ids=lambda p: p.stem)
+def test_bandai_fixture_retargets_within_1cm(path):
+    c = bvh.read_bvh(path)
+    assert c.translation == "replace"  # channels hold the whole local translation
+    r = bvh.retarget(c)
+    info = r["info"]
+    assert info["skeleton"] == "bandai" and info["units"] == "cm" and info["up_axis"] == "y"
+    assert info["rest"].startswith("auto: T-pose solved") and set(info["interpolated"]) == {"spine2", "left_hand", "right_hand"}
+    assert _fk_err(c, r) < FK_TOL_M
+    J = r["joints"]
+    assert 1.1 < J[0, 15, 1] < 1.7  # head joint of a standing adult, not a doubled skeleton
+    assert abs(J[:, [7, 8, 10, 11], 1].min() - 0.02) < 0.005  # feet on the floor (2 cm sole)
+    up = J[0, 15] - J[0, 0]
+    assert np.degrees(np.arccos(up[1] / np.linalg.norm(up))) < 35.0  # upright (a run leans)
+
+
+def test_bandai_walk_faces_forward_and_bends_knees_about_x():
+    c = bvh.read_bvh(BANDAI_WALK)
+    r = bvh.retarget(c)
+    pose, g, root = r["pose"], r["global_rot"], r["root"]
+    for j in (4, 5):  # knees: >= 90 % of the rotation about SMPL's knee axis
+        rv = _rotvec(pose[:, j])
+        assert np.abs(rv[:, 0]).sum() >= 0.9 * np.linalg.norm(rv, axis=-1).sum()
+        assert np.median(rv[:, 0]) > 0  # flexion is positive about +X (the shin goes back)
+    v = np.gradient(root, axis=0)[:, [0, 2]]
+    fwd = (g[:, 0] @ np.array([0.0, 0.0, 1.0]))[:, [0, 2]]
+    moving = np.linalg.norm(v, axis=-1) * 30 > 0.5
+    cos = np.sum(v * fwd, -1)[moving] / np.linalg.norm(v[moving], axis=-1) / np.linalg.norm(fwd[moving], axis=-1)
+    assert np.median(cos) > 0.95  # walks where the pelvis faces
+    # the left hand on the body's left
+    left = np.einsum("fji,fj->fi", g[:, 0], r["joints"][:, 20] - r["joints"][:, 0])
+    assert np.median(left[:, 0]) > 0.1
+    # the missing hand continues the forearm; spine2 on the spine1-spine3 segment
+    np.testing.assert_allclose(np.cross(r["offsets"][22], r["offsets"][20]), 0.0, atol=1e-9)
+
+
+def test_bandai_read_as_additive_is_refused_not_written():
+    """Why the convention matters: forced to add the channels to OFFSET every moving bone is twice
+    as long as the rest's; the retarget is refused with what does not fit, never written."""
+    c = bvh.read_bvh(BANDAI_WALK, translation="add")
+    _, P = bvh.bvh_forward_kinematics(c)
+    k, a = c.index("LowerLeg_L"), c.index("Foot_L")
+    np.testing.assert_allclose(np.linalg.norm(P[:, a] - P[:, k], axis=-1), 2 * np.linalg.norm(c.offsets[a]), rtol=1e-6)
+    with pytest.raises(bvh.BVHError, match=r"misses the rig's own .* position-channel reading \(add"):
+        bvh.retarget(c)
+
+
+def test_rest_auto_keeps_a_zero_tpose_and_solves_otherwise():
+    off, pose, root = _smpl_motion(T=20, seed=3)
+    clip = bvh.smpl_clip(off, pose, root, 30.0)
+    ra, rz = bvh.retarget(clip, rest="auto", floor=False), bvh.retarget(clip, rest="zero", floor=False)
+    assert ra["info"]["rest"] == "auto: zero pose (a T-pose)"
+    ang = np.degrees(np.linalg.norm(_rotvec(np.swapaxes(ra["global_rot"], -1, -2) @ rz["global_rot"]), axis=-1))
+    assert ang.max() < 1.0
+    from imuhoi_jax import rest_pose
+
+    c = bvh.read_bvh(BANDAI_WALK)
+    ok, why = rest_pose.zero_pose_is_tpose(c, bvh.resolve_map(c, bvh.SKELETONS["bandai"]))
+    assert not ok and why
+
+
+def test_rest_auto_on_cc_lands_near_the_shipped_tpose():
+    """The solved T-pose against a performer's real one (the shipped CC T-pose): pelvis and legs
+    within 5 degrees (docs/real-motion.md has every joint over the 46 clips)."""
+    c = bvh.read_bvh(FIXTURE)
+    ra, rc = bvh.retarget(c, rest="auto"), bvh.retarget(c)
+    assert _fk_err(c, ra) < FK_TOL_M
+    ang = np.degrees(np.linalg.norm(_rotvec(np.swapaxes(ra["global_rot"][0], -1, -2) @ rc["global_rot"][0]), axis=-1))
+    for n in ("pelvis", "left_hip", "right_hip", "left_knee", "right_knee"):
+        assert ang[body.JOINT_NAMES.index(n)] < 5.0, (n, ang[body.JOINT_NAMES.index(n)])
+
+
+def _cmu_mb_clip(T=10, seed=0, unit=bvh.CMU_UNIT_M):
+    """A MotionBuilder-friendly CMU rig (LHipJoint, LowerBack, Neck1, LFingers, ... at zero) in CMU's
+    1/0.45-inch unit, Y up, carrying SMPL motion."""
+    off, pose, root = _smpl_motion(T=T, seed=seed)
+    names = {"pelvis": "Hips", "spine1": "LowerBack", "spine2": "Spine", "spine3": "Spine1", "neck": "Neck",
+             "head": "Head"}
+    for side, S in (("left", "Left"), ("right", "Right")):
+        names |= {f"{side}_hip": f"{S}UpLeg", f"{side}_knee": f"{S}Leg", f"{side}_ankle": f"{S}Foot",
+                  f"{side}_foot": f"{S}ToeBase", f"{side}_collar": f"{S}Shoulder", f"{side}_shoulder": f"{S}Arm",
+                  f"{side}_elbow": f"{S}ForeArm", f"{side}_wrist": f"{S}Hand", f"{side}_hand": f"{S}FingerBase"}
+    clip = bvh.smpl_clip(off / unit, pose, root / unit, 30.0, names=[names[n] for n in body.JOINT_NAMES])
+    return clip, off, pose, root
+
+
+def test_cmu_unit_recognised(tmp_path):
+    clip, off, pose, root = _cmu_mb_clip()
+    bvh.write_bvh(tmp_path / "cmu.bvh", clip, precision=8)
+    c = bvh.read_bvh(tmp_path / "cmu.bvh")
+    r = bvh.retarget(c, floor=False)
+    assert r["info"]["skeleton"] == "cmu" and r["info"]["units"].startswith("cmu")
+    ref = np.asarray(body.forward_kinematics(off, pose, root)[1])
+    np.testing.assert_allclose(r["joints"] - r["joints"][0, 0] + ref[0, 0], ref, atol=1e-4)
+    # under another map the unit is not guessed: the error says what it would be
+    m = {n: c.names[c.index(r["info"]["mapped"][n])] for n in body.JOINT_NAMES}
+    (tmp_path / "map.json").write_text(json.dumps(m))
+    with pytest.raises(bvh.BVHError, match=r"CMU's ASF unit \(1/0.45 inch\) it would be 1\.\d\d m"):
+        bvh.retarget(c, skeleton=str(tmp_path / "map.json"))
+
+
+@pytest.mark.skipif(not SHARED_BANDAI.is_dir(), reason="shared/mocap/bandai not beside the checkout")
+def test_retarget_shared_bandai_clips_within_1cm():
+    """Every 20th clip of ../shared/mocap/bandai (all 991: experiments/bvh_report.py)."""
+    files = sorted(SHARED_BANDAI.glob("dataset-2_*.bvh"))
+    assert len(files) == 991
+    for p in files[::20]:
+        c = bvh.read_bvh(p)
+        r = bvh.retarget(c)
+        assert r["info"]["skeleton"] == "bandai"
+        assert _fk_err(c, r) < FK_TOL_M, p.name
+
+
+def test_cli_convert_bvh_bandai_and_mixed(tmp_path):
+    src = tmp_path / "in"
+    src.mkdir()
+    (src / "walk.bvh").write_text(BANDAI_WALK.read_text())
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
+                        str(out), "--quiet", "--objects", "none"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    from imuhoi_jax import data
+
+    clip = data.load_manifest(out)["clips"]["walk"]
+    assert clip["skeleton"] == "bandai" and clip["translation"] == "replace"
+    assert clip["rest"].startswith("auto") and clip["interpolated"] == ["spine2", "left_hand", "right_hand"]
+    assert clip["fk_err_max_m"] < FK_TOL_M
+    # a file with mixed conventions: one line naming file and line, exit 2, nothing written
+    off, pose, root = _smpl_motion(T=3)
+    mixed = _six_channels(bvh.smpl_clip(off, pose, root, 30.0), "add")
+    j = mixed.index("head")
+    mixed.frames[:, mixed.channel_start[j]:mixed.channel_start[j] + 3] = mixed.offsets[j]
+    bvh.write_bvh(src / "zmixed.bvh", mixed)
+    out2 = tmp_path / "out2"
+    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
+                        str(out2), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
+    assert "zmixed.bvh:" in r.stderr and "mixed position-channel conventions" in r.stderr and not out2.exists()
