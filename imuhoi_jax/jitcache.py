@@ -18,8 +18,9 @@ jax's own cache key covers the program, jax / jaxlib version, XLA flags and comp
   shared session cache, tests/conftest.py, is such a folder).
 - A corrupt, truncated or foreign file in the folder never breaks a run: an entry that cannot be
   read or decompressed is reported by jax as one warning ("Error reading persistent compilation
-  cache entry ...") and compiled afresh, and the fresh executable replaces it; files that are not
-  entries of this program's keys are never read. The cache holds executables, never results.
+  cache entry ...") and compiled afresh, and the fresh executable replaces it (the unreadable file
+  is removed when its read fails, :func:`_replace_unreadable_entries`); files that are not entries
+  of this program's keys are never read. The cache holds executables, never results.
 - An unusable folder (no home, read-only file system) leaves the cache off, silently.
 
 The folder grows with each new program (model sizes, sequence lengths, jax versions); remove it
@@ -83,4 +84,35 @@ def setup(disable: bool = False) -> str | None:
     jax.config.update("jax_compilation_cache_dir", str(d))
     if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
+    _replace_unreadable_entries(d)
     return str(d)
+
+
+def _replace_unreadable_entries(folder: Path):
+    """jax warns about an entry it cannot read and compiles instead, but never overwrites the file
+    (its cache writes skip existing keys), so the warning and the compile would come back on every
+    run: remove such an entry when its read fails, and jax's write after the compile puts a good
+    one in its place. Only in our default folder; a no-op where jax's internals differ."""
+    try:
+        from jax._src import compilation_cache as cc
+    except ImportError:
+        return
+    orig = getattr(cc, "get_executable_and_time", None)
+    if orig is None or getattr(orig, "_imuhoi_folder", None) == str(folder):
+        return
+    orig = getattr(orig, "_imuhoi_orig", orig)
+
+    def get_executable_and_time(cache_key, *a, **kw):
+        try:
+            return orig(cache_key, *a, **kw)
+        except Exception:
+            for suffix in ("-cache", "-atime"):
+                try:
+                    (folder / f"{cache_key}{suffix}").unlink()
+                except OSError:
+                    pass
+            raise
+
+    get_executable_and_time._imuhoi_folder = str(folder)
+    get_executable_and_time._imuhoi_orig = orig
+    cc.get_executable_and_time = get_executable_and_time

@@ -17,7 +17,8 @@ handed to the xdist workers and every subprocess through ``JAX_COMPILATION_CACHE
 tests' subprocesses and the distributed tests' workers compile many programs that another process
 of the session already compiled. The cache stores executables, never results, so every test
 still computes what it asserts. A cache you export yourself is used and kept;
-``IMUHOI_TEST_NO_CACHE=1`` compiles everything afresh.
+``IMUHOI_TEST_NO_CACHE=1`` compiles everything afresh (and sets ``IMUHOI_NO_COMPILATION_CACHE=1``,
+so that the ``imuhoi`` commands the tests run do not use the user's default cache either).
 """
 
 from __future__ import annotations
@@ -38,7 +39,11 @@ if not os.environ.get("IMUHOI_TEST_FULL_XLA"):
 # one cache for the whole session: the first process to get here (the xdist controller, or
 # pytest itself without xdist) makes the folder; the workers and subprocesses inherit the variable
 _OWN_CACHE = None
-if not os.environ.get("IMUHOI_TEST_NO_CACHE") and not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+if os.environ.get("IMUHOI_TEST_NO_CACHE"):
+    # and the `imuhoi` commands the tests run (in process or as subprocesses) must not fall back on
+    # the user's own persistent cache (imuhoi_jax.jitcache, on by default)
+    os.environ["IMUHOI_NO_COMPILATION_CACHE"] = "1"
+elif not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     _OWN_CACHE = tempfile.mkdtemp(prefix="imuhoi-test-xla-cache-")
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _OWN_CACHE
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")

@@ -47,6 +47,7 @@ def add_arguments(p):
 
 def main(args) -> int:
     import sys
+    import threading
     import time
 
     import jax
@@ -60,7 +61,6 @@ def main(args) -> int:
     from imuhoi_jax.checkpoint import CheckpointError, load_weights
     from imuhoi_jax.dataset import build_dataset, load_split
     from imuhoi_jax.imu import NoiseConfig
-    from imuhoi_jax.render import render_contact_sheet, render_gif
 
     from imuhoi_jax import shipped
 
@@ -107,46 +107,41 @@ def main(args) -> int:
         (out / "metrics_real.md").write_text(table + "\n")
         print(f"      real motion ({out / 'metrics_real.json'})\n")
         print(table + "\n")
-    if args.n_long > 0:
-        long = load_split(data, "long")
-        lres = E.evaluate(params, cfg, long, protocols=("with_root",), progress=progress, curves=True)
-        E.plot_curves(lres["curves"], out / "curves.png", title="cumulative mean error on long sequences (with root)")
-        print(f"[4/5] error-vs-time curves on {len(long)} long sequence(s): {out / 'curves.png'}")
     seq = test[0]
     shown = [seq] + ([max(real, key=lambda q: (q.contact.any(1).mean() > 0.2, q.n_frames))] if real else [])
     run = jax.jit(model.run, static_argnums=1)  # one program for both: inputs padded to one length
     T_pad = E.padded_length(max(s.n_frames for s in shown))
     preds = [_predict(run, params, cfg, s, T_pad) for s in shown]
-    pred = preds[0]
-    np.savez(out / f"pred_{seq.name}.npz", **pred)
-    written = []
+    np.savez(out / f"pred_{seq.name}.npz", **preds[0])
+    if real:
+        np.savez(out / f"pred_real_{shown[1].name}.npz", **preds[1])
+    # the animations (matplotlib, one core) are drawn in a thread while this one compiles and runs the
+    # long-sequence evaluation and the analysis (XLA compiles without holding the GIL): the two
+    # cores work at once. Every other figure is drawn after the thread has finished (pyplot state).
+    pictures = {}
+    drawer = threading.Thread(target=_draw_animations, args=(shown, preds, out, pictures), daemon=True)
+    drawer.start()
+    lres = None
+    if args.n_long > 0:
+        long = load_split(data, "long")
+        lres = E.evaluate(params, cfg, long, protocols=("with_root",), progress=progress, curves=True)
     if not args.quick:
         results, arrays = analysis.analyze(params, cfg, seq)
+    drawer.join()
+    if "error" in pictures:
+        raise pictures["error"]
+    if lres is not None:
+        E.plot_curves(lres["curves"], out / "curves.png", title="cumulative mean error on long sequences (with root)")
+        print(f"[4/5] error-vs-time curves on {len(long)} long sequence(s): {out / 'curves.png'}")
+    written = []
+    if not args.quick:
         (out / "analysis").mkdir(exist_ok=True)
         (out / "analysis" / "analysis.json").write_text(json.dumps(results, indent=2) + "\n")
         title = f"{seq.name} ({seq.object} {seq.activity})"
         written += [f"analysis/{p.name}" for p in analysis.write_figures(arrays, out / "analysis", title)]
-    render_gif(seq, out / "demo.gif", pred=pred)
-    render_contact_sheet(seq, out / "contact_sheet.png", pred=pred)
-    written += ["demo.gif", "contact_sheet.png"]
-    if real:
-        rs, rp = shown[1], preds[1]
-        np.savez(out / f"pred_real_{rs.name}.npz", **rp)
-        render_gif(rs, out / "real_demo.gif", pred=rp)
-        render_contact_sheet(rs, out / "real_contact_sheet.png", pred=rp)
-        written += ["real_demo.gif", "real_contact_sheet.png"]
-    try:
-        from imuhoi_jax import export
-    except ImportError:
-        export = None
-    if export is not None:
-        export.write_glb(seq, out / "demo.glb", pred=pred)
-        written.append("demo.glb")
-        try:
-            export.write_mp4(seq, out / "demo.mp4", pred=pred)
-            written.append("demo.mp4")
-        except RuntimeError as e:  # no ffmpeg on this machine
-            print(f"      (no MP4: {e})")
+    written += pictures["written"]
+    if pictures.get("note"):
+        print(f"      ({pictures['note']})")
     print(f"[5/5] {seq.name}: " + ", ".join(str(out / w) for w in written))
     print(f"done in {time.time() - t0:.0f} s")
     return 0
@@ -168,3 +163,31 @@ def _predict(run, params, cfg, seq, T_pad: int) -> dict:
     xp = jax.tree.map(lambda a: np.asarray(a)[idx], x)
     pred = run(params, cfg, xp, init).to_numpy()
     return {k: (v[:T] if np.ndim(v) and np.shape(v)[0] == T_pad else v) for k, v in pred.items()}
+
+
+def _draw_animations(shown, preds, out, result: dict):
+    """GIFs and contact sheets of the shown sequences (and demo.glb / demo.mp4 of the first one);
+    result gets ``written`` (file names), ``note`` (why there is no MP4), or ``error``."""
+    from imuhoi_jax.render import render_contact_sheet, render_gif
+
+    try:
+        written = []
+        for (s, p), prefix in zip(zip(shown, preds), ("", "real_")):
+            render_gif(s, out / f"{prefix}demo.gif", pred=p)
+            render_contact_sheet(s, out / f"{prefix}contact_sheet.png", pred=p)
+            written += [f"{prefix}demo.gif", f"{prefix}contact_sheet.png"]
+        try:
+            from imuhoi_jax import export
+        except ImportError:
+            export = None
+        if export is not None:
+            export.write_glb(shown[0], out / "demo.glb", pred=preds[0])
+            written.append("demo.glb")
+            try:
+                export.write_mp4(shown[0], out / "demo.mp4", pred=preds[0])
+                written.append("demo.mp4")
+            except RuntimeError as e:  # no ffmpeg on this machine
+                result["note"] = f"no MP4: {e}"
+        result["written"] = written
+    except BaseException as e:  # re-raised by the main thread
+        result["error"] = e
