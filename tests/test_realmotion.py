@@ -165,3 +165,33 @@ def test_mixed_dataset(tmp_path):
         b = data.load_sequence(tmp_path / "ref" / f"train_{i:04d}.npz")
         np.testing.assert_array_equal(a.imu_acc, b.imu_acc)
         np.testing.assert_array_equal(a.pose, b.pose)
+
+
+BANDAI_LIB = realmotion.Path(__file__).resolve().parents[1] / "experiments" / "motion" / "bandai"
+
+
+def test_libraries_by_path(tmp_path):
+    """The Bandai library (built outside the package) named by path: splits by style, its license
+    and credit carried into the dataset manifest, clear errors for a wrong path."""
+    assert realmotion.resolve_libraries(None) == [realmotion.LIBRARY_PATH]
+    with pytest.raises(FileNotFoundError, match="real-motion library nope: no such file"):
+        realmotion.resolve_libraries(["nope"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FileNotFoundError, match=r"expected one \*_motion.npz in the folder, found 0"):
+        realmotion.resolve_libraries([tmp_path / "empty"])
+    if not BANDAI_LIB.is_dir():
+        pytest.skip("experiments/motion/bandai not in this checkout")
+    clips = realmotion.load_libraries(["cmu", BANDAI_LIB])
+    bandai = [c for c in clips if c.subject.startswith("bandai_")]
+    assert len(bandai) == 991 and len(clips) == 991 + 46
+    styles = {s: {c.subject for c in bandai if c.split == s} for s in ("train", "val", "test")}
+    assert styles["test"] == {"bandai_elderly"} and "bandai_elderly" not in styles["train"] | styles["val"]
+    assert 60 * 30 * 60 < sum(c.n_frames for c in bandai if c.split == "train")  # > 60 min
+    cred = realmotion.library_credits(["cmu", BANDAI_LIB])
+    assert cred[1]["license"].startswith("CC BY-NC 4.0") and "Bandai Namco Research" in cred[1]["credit"]
+    assert (BANDAI_LIB / "LICENSE").read_text().count("Attribution-NonCommercial 4.0") >= 1
+    m = realmotion.build_mixed_dataset(tmp_path / "mix", 2, 1, 1, 0, seed=5, real_share=1.0, progress=False,
+                                       libraries=[BANDAI_LIB])
+    assert {v["source"] for v in m["sequences"].values()} == {"bandai"}
+    assert m["sequences"]["test_0000"]["subject"] == "bandai_elderly"
+    assert m["libraries"][0]["license"].startswith("CC BY-NC") and "Bandai" in m["source"]
