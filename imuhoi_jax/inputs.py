@@ -169,6 +169,10 @@ def sensor_valid(frame: Frame):
     return jnp.concatenate([body_ok, obj_ok[..., None]], -1)
 
 
+# one program instead of ~40 eager ops, each compiled on its own (1.2 s of a 5 s `imuhoi infer`)
+_sensor_valid_jit = jax.jit(sensor_valid)
+
+
 def check_inputs(seq, start_frame: int = 0) -> None:
     """Raise ValueError at the first invalid sample, naming the frame index and the sensor.
 
@@ -179,7 +183,7 @@ def check_inputs(seq, start_frame: int = 0) -> None:
     f = jax.tree.map(np.asarray, frames)
     T = f.imu_acc.shape[0]
     bad_acc = np.concatenate([~np.isfinite(f.imu_acc).all(-1), ~np.isfinite(f.obj_acc).all(-1)[:, None]], 1)
-    valid = np.asarray(sensor_valid(frames)).reshape(T, 7)
+    valid = np.asarray(_sensor_valid_jit(frames)).reshape(T, 7)
     if valid.all():
         return
     t, s = map(int, np.argwhere(~valid)[0])
