@@ -64,6 +64,8 @@ TABLE_COLUMNS = (
     ("ang_err_deg", "Ang Err (deg)"),
     ("jitter_km_s3", "Jitter (km/s³)"),
     ("trans_err_cm", "Trans Err (cm)"),
+    ("trans_err_1s_cm", "Trans Err 1 s (cm)"),
+    ("path_ratio", "Path ratio"),
     ("contact_f1_left", "Contact F1 L"),
     ("contact_f1_right", "Contact F1 R"),
 )

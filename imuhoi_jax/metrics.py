@@ -47,6 +47,7 @@ MEAN_KEYS = (
     "jitter_km_s3",
     "trans_err_cm",
     "trans_err_1s_cm",
+    "path_ratio",
     "hoi_err_official_cm",
     "ang_err_official_deg",
     "jitter_official_mm_frame2",
@@ -215,6 +216,33 @@ def trans_err_window(pred_root, gt_root, mask=None, window: int = 30):
         return jnp.float32(0.0), jnp.int32(0)
     d = (p[W:] - p[:-W]) - (g[W:] - g[:-W])
     return _sum_count(safe_norm(d) * CM, m[W:] & m[:-W])
+
+
+PATH_MIN_M = 0.5  # a sequence whose true root travels less has no path ratio (weight 0)
+
+
+def path_ratio(pred_root, gt_root, mask=None, hop: int = 15):
+    """Horizontal root path length, predicted over true (issue 23; DESIGN section 12).
+
+    Each path is the sum of horizontal (x, z) displacements between samples ``hop`` frames apart
+    (0.5 s at 30 fps: per-frame differences would count jitter as distance) over the valid
+    frames. A sequence whose true path is shorter than ``PATH_MIN_M`` gets weight 0; otherwise
+    (ratio * valid frames, valid frames), so pooling weights sequences by their frames.
+    (T, 3) -> (sum, count)."""
+    p, g = jnp.asarray(pred_root, jnp.float32), jnp.asarray(gt_root, jnp.float32)
+    m = _mask(mask, p.shape[0])
+    H = int(hop)
+    if H < 1:
+        raise ValueError(f"hop: expected >= 1 frame, found {hop}")
+    if p.shape[0] <= H:
+        return jnp.float32(0.0), jnp.int32(0)
+    # samples t = 0, H, 2H, ...: a hop counts when both ends are valid (masks are valid prefixes)
+    idx = jnp.arange(0, p.shape[0] - H, H)
+    ok = m[idx] & m[idx + H]
+    step = lambda r: jnp.where(ok, safe_norm((r[idx + H] - r[idx])[:, jnp.array([0, 2])]), 0.0)  # noqa: E731
+    lp, lg = jnp.sum(step(p)), jnp.sum(step(g))
+    n = jnp.where(lg >= PATH_MIN_M, jnp.sum(m, dtype=jnp.int32), 0)
+    return jnp.where(n > 0, lp / jnp.maximum(lg, 1e-9), 0.0) * n, n
 
 
 # --------------------------------------------------------------------------------------------
@@ -431,6 +459,7 @@ def sequence_metrics(pred: Mapping, gt: Mapping, mask=None, fps: float = 30.0, w
     if both("root"):
         out["trans_err_cm"] = trans_err(P["root"], G["root"], m)
         out["trans_err_1s_cm"] = trans_err_window(P["root"], G["root"], m, max(1, round(fps * window_s)))
+        out["path_ratio"] = path_ratio(P["root"], G["root"], m, max(1, round(fps / 2)))
     if both("obj_pos"):
         out["obj_err_cm"] = obj_err(P["obj_pos"], G["obj_pos"], m)
         has_hands = all("wrists" in d or "joints" in d for d in (P, G))

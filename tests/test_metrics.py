@@ -226,7 +226,7 @@ def test_jit_matches_eager(seq):
     with jax.disable_jit():
         a = M.sequence_metrics(p, g, mask, fps=FPS)
     b = SEQ_JIT(pred, gt, mask)
-    assert len(a) == 8
+    assert len(a) == 9  # n_frames, trans_err(_1s), path_ratio, obj_err, contact counts
     for k in a:
         for x, y in zip(jax.tree_util.tree_leaves(a[k]), jax.tree_util.tree_leaves(b[k])):
             np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-4, err_msg=k)
@@ -344,3 +344,26 @@ def test_frame_errors_curves_end_at_the_sequence_means(seq):
     assert float(M.cumulative_mean_curve(fe["trans_err_cm"], mask)[-1]) == pytest.approx(ref["trans_err_cm"], rel=RTOL)
     hoi = M.cumulative_mean_curve(fe["hoi_err_cm"], mask[:, None] & np.asarray(fe["hoi_valid"]))
     assert float(hoi[-1]) == pytest.approx(ref["hoi_err_cm"], rel=RTOL)
+
+
+def test_path_ratio_against_numpy():
+    """Predicted / true horizontal root path on 0.5 s hops (numpy reference), frame-weighted,
+    0 weight for a sequence that hardly moves; jitter does not count as distance."""
+    rng = np.random.default_rng(4)
+    t = np.arange(100) / 30.0
+    g = np.stack([1.3 * t, 0.02 * np.sin(t), 0.4 * t ** 2], 1)
+    p = 0.85 * g + rng.normal(0, 0.005, g.shape)
+    mask = np.arange(100) < 91
+    H = 15
+
+    def ref_len(r):
+        idx = np.arange(0, 100 - H, H)
+        idx = idx[mask[idx] & mask[idx + H]]
+        return np.linalg.norm((r[idx + H] - r[idx])[:, [0, 2]], axis=-1).sum()
+
+    s, n = M.path_ratio(p, g, mask, H)
+    assert int(n) == 91
+    np.testing.assert_allclose(float(s) / int(n), ref_len(p) / ref_len(g), rtol=1e-5)
+    assert abs(float(s) / int(n) - 0.85) < 0.01
+    s, n = M.path_ratio(g * 0.001, g * 0.001, mask, H)  # 0.1 m travelled: no ratio
+    assert int(n) == 0 and float(s) == 0.0
