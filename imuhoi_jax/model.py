@@ -343,10 +343,13 @@ def run_stage2(params, cfg: ModelConfig, x: Inputs, init: InitState):
     return {**pose_out, **tr}, root
 
 
-def run_stage3(params, cfg: ModelConfig, x: Inputs, init: InitState, s1: dict, joints_rel, root, head=None) -> dict:
+def run_stage3(params, cfg: ModelConfig, x: Inputs, init: InitState, s1: dict, joints_rel, root, head=None,
+               fused_init=None) -> dict:
     """Stage III over a sequence from given Stage I outputs (``run_stage1``) and a body
     trajectory: joints_rel (T, 24, 3) FK joints with the pelvis at 0 (``Outputs.joints_rel``),
     root (T, 3) (predicted, or the ground truth for the "without root translation" protocol).
+    fused_init (3,): the fused recurrence's p̂_O(-1) in place of ``init.obj_pos`` (training starts
+    windows from a drifted estimate with it; the FK branches keep Eq. 4's offsets from ``init``).
     -> dict of the Stage III fields of ``Outputs``."""
     head = _head(cfg, head)
     p3 = params["stage3"]
@@ -354,7 +357,8 @@ def run_stage3(params, cfg: ModelConfig, x: Inputs, init: InitState, s1: dict, j
     wrist_world = wrist_rel + root[..., None, :]
     out, _ = stage3.heads_apply(p3, cfg, x, s1, wrist_rel, wrist_world, stage3.initial_states(p3, init), False, head)
     dt = 1.0 / cfg.fps
-    p, p_imu = stage3.fuse_sequence(init.obj_pos, out["gate_weights"], out["obj_pos_fk_left"], out["obj_pos_fk_right"],
+    p0 = init.obj_pos if fused_init is None else fused_init
+    p, p_imu = stage3.fuse_sequence(p0, out["gate_weights"], out["obj_pos_fk_left"], out["obj_pos_fk_right"],
                                     s1["obj_vel"], dt)  # fmt: skip
     out["obj_pos"], out["obj_pos_imu"] = p, p_imu
     out["obj_pos_imu_only"] = init.obj_pos + jnp.cumsum(s1["obj_vel"] * dt, 0)

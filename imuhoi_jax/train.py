@@ -70,7 +70,10 @@ DEFAULT_WEIGHTS = {
     # stage III (official; obj_trans 0.1 with root, 1.0 without)
     "obj_trans": 0.1, "obj_trans_imu": 0.1, "offset_dir": 0.1, "offset_len": 0.1, "hoi_offset": 0.2,
     "vel_consistency": 0.1, "acc_consistency": 0.01, "gate_smooth": 0.01, "fk_smooth": 0.01,
+    # the gate towards the branch that is right (``gate_branch_target``); off unless a config sets it
+    "gate_branch": 0.0,
 }  # fmt: skip
+GATE_TARGET_SCALE_M = 0.05  # the branch-error scale of the gate's target distribution
 # loss terms only baselines have (kept out of DEFAULT_WEIGHTS so the main model's saved configs
 # are unchanged); TrainConfig.weights may override them
 BASELINE_WEIGHTS = {"leaf_joints": 1.0, "all_joints": 1.0, "gravity": 1.0}
@@ -138,6 +141,9 @@ class TrainConfig:
     ckpt_every: int = 100
     val_every: int = 100
     val_batches: int = 4
+    # Stage III / joint: the fused recurrence of each training window starts from the true object
+    # position plus N(0, this^2) per axis (m), as it does at run time once the estimate drifted
+    fused_init_noise_m: float = 0.0
     baseline: dict | None = None
     init_from: dict = dataclasses.field(default_factory=dict)
 
@@ -311,7 +317,16 @@ def stage3_terms(s3, joints_rel, root, batch, mask, vmask, fps) -> dict:
     terms["acc_consistency"] = L.l2_dist(a_pred, _backward_vel(_backward_vel(gt, fps), fps), amask)
     terms["gate_smooth"] = L.temporal_smoothness(s3["gate_weights"], mask)
     terms["fk_smooth"] = L.temporal_smoothness(fk.reshape(*fk.shape[:2], 6), mask)
+    target = gate_branch_target(jnp.concatenate([fk, s3["obj_pos_imu"][:, :, None]], 2), gt)
+    terms["gate_branch"] = L.masked_mean(-jnp.sum(target * jnp.log(s3["gate_weights"] + 1e-8), -1), mask)
     return terms
+
+
+def gate_branch_target(branches, gt, scale: float = GATE_TARGET_SCALE_M):
+    """What the gate should weigh: softmax(-e_k / scale) over the branches' errors e_k (no gradient).
+    branches (..., 3, 3) = (FK left, FK right, IMU) positions; gt (..., 3). -> (..., 3)."""
+    e = jnp.sqrt(jnp.sum((branches - gt[..., None, :]) ** 2, -1) + 1e-12)
+    return jax.lax.stop_gradient(jax.nn.softmax(-e / scale, -1))
 
 
 def stage_losses(params, mcfg, tcfg: TrainConfig, stage: str, batch, key):
@@ -362,7 +377,7 @@ def stage_losses(params, mcfg, tcfg: TrainConfig, stage: str, batch, key):
             terms.update(stage3_terms(s3, body["joints_rel"], body["root"], batch, mask, vmask, fps))
         return sum(_weight(w, k) * v for k, v in terms.items()), terms
 
-    groups = _main_terms(params, mcfg, tcfg, STAGE_GROUPS[stage], x, init, batch, mask, vmask)
+    groups = _main_terms(params, mcfg, tcfg, STAGE_GROUPS[stage], x, init, batch, mask, vmask, key)
     terms = {k: v for g in groups.values() for k, v in g.items()}
     total = sum(w[k] * v for k, v in terms.items())
     return total, terms
@@ -372,11 +387,12 @@ def stage_losses(params, mcfg, tcfg: TrainConfig, stage: str, batch, key):
 STAGE_GROUPS = {"1": ("1",), "2": ("2",), "3": ("3",), "joint": ("2", "3")}
 
 
-def _main_terms(params, mcfg, tcfg, groups, x, init, batch, mask, vmask) -> dict:
+def _main_terms(params, mcfg, tcfg, groups, x, init, batch, mask, vmask, key=None) -> dict:
     """The main model's loss terms of ``groups`` (a subset of "1", "2", "3"). -> {group: {term: value}}.
 
     Stage III always sees Stage I without gradient; it sees Stage II with gradient only when
-    group "2" is trained with it (the joint stage)."""
+    group "2" is trained with it (the joint stage). With ``key``, the fused recurrence starts from
+    a perturbed object position (``tcfg.fused_init_noise_m``)."""
     from . import model as M
 
     fps = mcfg.fps
@@ -391,8 +407,11 @@ def _main_terms(params, mcfg, tcfg, groups, x, init, batch, mask, vmask) -> dict
     if "3" in groups:
         if "2" not in groups:
             s2, root = jax.tree.map(jax.lax.stop_gradient, (s2, root))
-        s3 = jax.vmap(lambda x, i, a, j, r: M.run_stage3(params, mcfg, x, i, a, j, r))(
-            x, init, jax.tree.map(jax.lax.stop_gradient, s1), s2["joints_rel"], root)  # fmt: skip
+        p0 = init.obj_pos
+        if key is not None and tcfg.fused_init_noise_m > 0:
+            p0 = p0 + tcfg.fused_init_noise_m * jax.random.normal(jax.random.fold_in(key, 3), p0.shape)
+        s3 = jax.vmap(lambda x, i, a, j, r, q: M.run_stage3(params, mcfg, x, i, a, j, r, fused_init=q))(
+            x, init, jax.tree.map(jax.lax.stop_gradient, s1), s2["joints_rel"], root, p0)  # fmt: skip
         out["3"] = stage3_terms(s3, s2["joints_rel"], root, batch, mask, vmask, fps)
     return out
 
