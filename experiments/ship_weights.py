@@ -10,6 +10,12 @@ subject 06); its ``imuhoi eval`` JSON goes into ``metrics.json["real_test"]`` an
 ``metrics_real.md``. ``--compare W``: ``comparison.md``, the same sets evaluated with the weights W
 side by side.
 
+``--real-data-b``: real test B (``experiments/make_test_sets.py``: the Bandai ``elderly`` clips,
+never trained on), into ``metrics.json["real_test_b"]``, ``metrics_real_b.md`` with one row per
+content, and the comparison. ``--credits FILE``: the weights' ``CREDITS.md``; ``--license FILE``:
+their ``LICENSE`` (default the repository's MIT ``LICENSE``; weights trained on the Bandai library
+take its CC BY-NC 4.0 one).
+
 ``--data`` is a dataset made by ``imuhoi synth`` (documented seed); its ``test`` split is evaluated
 with both protocols and all three heads (``metrics.json``, the ``imuhoi eval`` JSON), its ``long``
 split gives the error-vs-time curves (``curves.png``). ``dataset.json`` records the seed, generator
@@ -41,7 +47,10 @@ def main():
     ap.add_argument("--data", required=True, help="evaluation dataset folder (imuhoi synth output)")
     ap.add_argument("--name", default="imuhoi-synth-v1")
     ap.add_argument("--real-data", default=None, help="real-motion test dataset folder")
+    ap.add_argument("--real-data-b", default=None, help="real test B dataset folder (Bandai elderly)")
     ap.add_argument("--compare", default=None, help="other weights to evaluate on the same sets (comparison.md)")
+    ap.add_argument("--credits", default=None, help="CREDITS.md of the weights (training data, credits, license)")
+    ap.add_argument("--license", default=str(ROOT / "LICENSE"), help="LICENSE of the weights")
     a = ap.parse_args()
     run, data = Path(a.run), Path(a.data)
     params, cfg = load_weights(run / "weights")
@@ -55,6 +64,10 @@ def main():
         real = load_split(a.real_data, "test")
         res["real_test"] = E.evaluate(params, cfg, real)
         res["real_test"]["data"] = _rel(a.real_data)
+    if a.real_data_b:
+        res["real_test_b"] = E.evaluate(params, cfg, load_split(a.real_data_b, "test"))
+        res["real_test_b"]["data"] = _rel(a.real_data_b)
+        res["real_test_b"]["by_content"] = by_content(params, cfg, load_split(a.real_data_b, "test"))
     res["data"] = _rel(data)
     out = Path(__file__).resolve().parents[1] / "weights" / a.name
     if out.exists():
@@ -65,9 +78,14 @@ def main():
                "training": _summary(train_manifest) if train_manifest else None}  # fmt: skip
     if a.real_data:
         dataset["real_test"] = _summary(load_manifest(a.real_data))
+    if a.real_data_b:
+        dataset["real_test_b"] = _summary(load_manifest(a.real_data_b))
     if "dataset" in saved:  # the training data, named relative to the repository (runs/...)
         saved["dataset"] = _rel_run(saved["dataset"], run)
     save_weights(out, params, saved, extra_files={"metrics.json": E.to_jsonable(res), "dataset.json": dataset})
+    shutil.copyfile(a.license, out / "LICENSE")
+    if a.credits:
+        shutil.copyfile(a.credits, out / "CREDITS.md")
     E.plot_curves(lres["curves"], out / "curves.png", title=f"{a.name}: cumulative mean error, long synthetic sequences")
     (out / "metrics.md").write_text(E.format_table(res, title=f"{a.name} on the synthetic test split ({_rel(data)})") + "\n")
     print((out / "metrics.md").read_text())
@@ -75,8 +93,13 @@ def main():
         (out / "metrics_real.md").write_text(E.format_table(res["real_test"], title=f"{a.name} on the real-motion "
                                                             f"test split ({_rel(a.real_data)})") + "\n")
         print((out / "metrics_real.md").read_text())
+    if a.real_data_b:
+        (out / "metrics_real_b.md").write_text(
+            E.format_table(res["real_test_b"], title=f"{a.name} on real test B ({_rel(a.real_data_b)})") + "\n"
+            + content_table(res["real_test_b"]["by_content"]))
+        print((out / "metrics_real_b.md").read_text())
     if a.compare:
-        (out / "comparison.md").write_text(comparison(a.name, res, a.compare, data, a.real_data))
+        (out / "comparison.md").write_text(comparison(a.name, res, a.compare, data, a.real_data, a.real_data_b))
         print((out / "comparison.md").read_text())
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
     print(f"wrote {out} ({size / 1e6:.1f} MB)")
@@ -103,15 +126,51 @@ def _rel(p) -> str:
 ROWS = (("with_root", "fusion"), ("with_root", "fk_only"), ("with_root", "imu_only"),
         ("without_root", "fusion"), ("without_root", "fk_only"), ("without_root", "imu_only"))
 COLS = (("obj_err_cm", "Obj Err (cm)"), ("hoi_err_cm", "HOI Err (cm)"), ("pos_err_cm", "Pos Err (cm)"),
-        ("ang_err_deg", "Ang Err (deg)"), ("trans_err_cm", "Trans Err (cm)"), ("jitter_km_s3", "Jitter (km/s³)"))
+        ("ang_err_deg", "Ang Err (deg)"), ("trans_err_cm", "Trans Err (cm)"), ("trans_err_1s_cm", "Trans Err 1 s (cm)"),
+        ("path_ratio", "Path ratio"), ("jitter_km_s3", "Jitter (km/s³)"))
 
 
-def comparison(name, res, other, data, real_data) -> str:
-    """Markdown: this run and ``other`` weights on the synthetic test, real test and long splits."""
+def _content(seq) -> str:
+    """A Bandai sequence's content (``dataset-2_{content}_{style}_{n}+...`` in its activity)."""
+    clip = seq.activity.split("+")[0]
+    return clip.split("_")[1] if clip.startswith("dataset-2_") else "other"
+
+
+def by_content(params, cfg, seqs) -> dict:
+    """Fusion with root per content of real test B. -> {content: {n_sequences, metrics}}."""
+    groups = {}
+    for sq in seqs:
+        groups.setdefault(_content(sq), []).append(sq)
+    out = {}
+    for c, ss in sorted(groups.items()):
+        r = E.evaluate(params, cfg, ss, protocols=("with_root",), heads=("fusion",))
+        out[c] = {"n_sequences": len(ss), "n_frames": r["n_frames"], **r["protocols"]["with_root"]["fusion"]}
+    return out
+
+
+CONTENT_COLS = (("obj_err_cm", "Obj Err (cm)"), ("pos_err_cm", "Pos Err (cm)"), ("ang_err_deg", "Ang Err (deg)"),
+                ("trans_err_cm", "Trans Err (cm)"), ("trans_err_1s_cm", "Trans Err 1 s (cm)"),
+                ("path_ratio", "Path ratio"), ("contact_f1_left", "F1 L"), ("contact_f1_right", "F1 R"))
+
+
+def content_table(rows: dict) -> str:
+    lines = ["## Per content (fusion, with root)", "",
+             "| Content | Sequences | Frames | " + " | ".join(c for _, c in CONTENT_COLS) + " |",
+             "|" + "---|" * (3 + len(CONTENT_COLS))]
+    for c, m in rows.items():
+        cells = [("–" if m.get(k) is None else f"{m[k]:.2f}") for k, _ in CONTENT_COLS]
+        lines.append(f"| {c} | {m['n_sequences']} | {m['n_frames']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def comparison(name, res, other, data, real_data, real_data_b=None) -> str:
+    """Markdown: this run and ``other`` weights on the synthetic test, real tests and long splits."""
     params, cfg = load_weights(other)
     sets = [("synthetic test", res, load_split(data, "test"))]
     if real_data:
-        sets.append(("real test (CMU subject 06)", res["real_test"], load_split(real_data, "test")))
+        sets.append(("real test A (CMU subject 06)", res["real_test"], load_split(real_data, "test")))
+    if real_data_b:
+        sets.append(("real test B (Bandai elderly)", res["real_test_b"], load_split(real_data_b, "test")))
     sets.append(("long synthetic (60-120 s)", res["long"], load_split(data, "long")))
     lines = [f"## {name} vs {Path(other).name}", "",
              "| Set | Protocol | Head | Weights | " + " | ".join(c for _, c in COLS) + " | Contact F1 L / R |",
@@ -128,7 +187,7 @@ def comparison(name, res, other, data, real_data) -> str:
                 f1s = (f"{f1['contact_f1_left']:.3f} / {f1['contact_f1_right']:.3f}"
                        if head == "fusion" and "contact_f1_left" in f1 else "")
                 lines.append(f"| {title} | {prot.replace('_', ' ')} | {head} | {wname} | "
-                             + " | ".join(f"{h[k]:.2f}" for k, _ in COLS) + f" | {f1s} |")
+                             + " | ".join("–" if h.get(k) is None else f"{h[k]:.2f}" for k, _ in COLS) + f" | {f1s} |")
     return "\n".join(lines) + "\n"
 
 

@@ -468,3 +468,34 @@ def test_infer_command_offline_and_stream(tmp_path, setup, capsys):
     assert a["invalid_frame"][5] and a["invalid_frame"].sum() == 1
     assert cli.main(base + ["--out", str(tmp_path / "c.npz"), "--calibrated-init"]) == 2
     assert "--obj-pos" in capsys.readouterr().err
+
+
+def test_fused_init_shifts_only_the_fused_recurrence(setup):
+    """run_stage3(fused_init=p0 + d): the IMU-only recurrence of the fused output moves by d exactly
+    (Eq. 7 carries it), the FK branches (Eq. 4 offsets from the calibration) do not move."""
+    cfg, params, x, init = setup["cfg"], setup["params"], setup["x"], setup["init"]
+    s1 = model.run_stage1(params, cfg, x, init)
+    s2, root = model.run_stage2(params, cfg, x, init)
+    d = jnp.array([0.1, -0.05, 0.2])
+    run3 = jax.jit(lambda q, head: model.run_stage3(params, cfg, x, init, s1, s2["joints_rel"], root, head, q),
+                   static_argnums=1)
+    a, b = run3(init.obj_pos, "imu_only"), run3(init.obj_pos + d, "imu_only")
+    np.testing.assert_allclose(np.asarray(b["obj_pos"] - a["obj_pos"]), np.broadcast_to(d, a["obj_pos"].shape), atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(a["obj_pos_fk_left"]), np.asarray(b["obj_pos_fk_left"]))
+    ref = model.run_stage3(params, cfg, x, init, s1, s2["joints_rel"], root, "imu_only")
+    np.testing.assert_allclose(np.asarray(ref["obj_pos"]), np.asarray(a["obj_pos"]), atol=1e-6)
+
+
+def test_gate_branch_target():
+    """softmax(-error / 5 cm) over (FK left, FK right, IMU) against numpy, without gradient."""
+    from imuhoi_jax.train import GATE_TARGET_SCALE_M, gate_branch_target
+
+    rng = np.random.default_rng(0)
+    br = rng.normal(0, 0.1, (7, 3, 3)).astype(np.float32)
+    gt = rng.normal(0, 0.1, (7, 3)).astype(np.float32)
+    e = np.linalg.norm(br - gt[:, None], axis=-1)
+    ref = np.exp(-e / GATE_TARGET_SCALE_M)
+    ref /= ref.sum(-1, keepdims=True)
+    np.testing.assert_allclose(np.asarray(gate_branch_target(jnp.asarray(br), jnp.asarray(gt))), ref, rtol=1e-5, atol=1e-6)
+    g = jax.grad(lambda b: jnp.sum(gate_branch_target(b, jnp.asarray(gt)) * jnp.arange(3.0)))(jnp.asarray(br))
+    assert not np.any(np.asarray(g))
