@@ -192,19 +192,19 @@ def _hinge_axis(clip, idx, G, P, owner: str, child: str):
         hl = _unit(P[:, idx[J["left_hip"]]] - P[:, idx[J["right_hip"]]])
         ax = _unit(np.einsum("fji,fj->i", G[:, a], hl))
         ax, src = (ax if child.endswith("knee") else -ax), "hip line"
-    # rigs hinge about one of their joint's axes: snap to it when close, so that every clip of a
+    # rigs hinge about one of their frame axes: snap to it when close, so that every clip of a
     # rig gets the same rest
     k_ax = int(np.argmax(np.abs(ax)))
     if np.abs(ax[k_ax]) >= np.cos(np.deg2rad(HINGE_SNAP_DEG)):
         ax = np.sign(ax[k_ax]) * np.eye(3)[k_ax]
-        src += f", snapped to the joint's {'xyz'[k_ax]} axis"
+        src += f", snapped to the {owner} frame's {'xyz'[k_ax]} axis"
     return ax, Rrel[k], rng, src
 
 
 def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
     """A T-pose of the rig (module docstring). idx: (24,) BVH joint per SMPL joint or None.
     -> (Gr (J, 3, 3) global rest rotations, Pr (J, 3) rest positions, info)."""
-    from .bvh import _axis_to_y
+    from .bvh import _axis_to_y, present_parents
 
     G, P = _frames(clip)
     C = _axis_to_y(_up_axis(idx, P))  # file world -> Y up; targets below are in that frame
@@ -214,7 +214,7 @@ def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
     for owner, (child, _) in _HINGES.items():
         hinge[owner] = _hinge_axis(clip, idx, G, P, owner, child)
     # the hinges' rest relative to their mapped SMPL parent: the rig's own at its straightest frame
-    rpar = _mapped_parents(idx)
+    rpar = present_parents(idx)
     rel = {child: hinge[owner][1] for owner, (child, _) in _HINGES.items()}
 
     n = len(clip.names)
@@ -250,12 +250,6 @@ def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
     Pr = _rest_positions(clip, Gr, trans)
     info = {"hinges": {_HINGES[o][0]: {"axis_from": h[3], "range_deg": round(h[2], 1)} for o, h in hinge.items()}}
     return Gr, Pr, info
-
-
-def _mapped_parents(idx):
-    from .bvh import present_parents
-
-    return present_parents(idx)
 
 
 def _spine_line(clip, idx, trans) -> np.ndarray:

@@ -557,3 +557,10 @@ def test_cli_convert_bvh_bandai_and_mixed(tmp_path):
                         str(out2), "--quiet"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
     assert "zmixed.bvh:" in r.stderr and "mixed position-channel conventions" in r.stderr and not out2.exists()
+    # a rig without a joint that carries an IMU (the left forearm renamed away): refused, one line
+    (src / "zmixed.bvh").unlink()
+    (src / "walk.bvh").write_text(BANDAI_WALK.read_text().replace("LowerArm_L", "Elbow_L"))
+    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
+                        str(out2), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and not out2.exists()
+    assert "walk.bvh:1:" in r.stderr and "'left_elbow'" in r.stderr and "LowerArm_L" in r.stderr
