@@ -41,8 +41,9 @@ def add_arguments(p):
     p.add_argument("--quick", action="store_true", help="a smaller demo (CI): 2 synthetic + 2 real-motion test "
                    "sequences, no long-sequence curves, no analysis figures; still both metrics tables and the "
                    "animations")  # fmt: skip
-    p.add_argument("--seed", type=int, default=777, help="seed of the fresh data (the shipped model was trained on seed 2026)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--seed", type=int, default=777, help="seed of the fresh data (default 777; the shipped weights "
+                   "were trained on seeds 2026 (synth-v1) and 2028 (v2-real) and scored on 2026's test split)")  # fmt: skip
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def main(args) -> int:
