@@ -179,6 +179,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         rc = 130
+    except BrokenPipeError:  # `imuhoi weights | head`: the reader has gone; not an error of ours
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        rc = 0
     except Exception as e:
         if os.environ.get("IMUHOI_TRACEBACK"):
             raise
