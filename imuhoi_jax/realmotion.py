@@ -218,18 +218,30 @@ REAL_SPLIT = {"train": "train", "val": "val", "test": "test"}  # dataset split -
 MIN_TRAIN_FRAMES = 126  # a training crop holds one whole 120-frame window
 
 
-def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=None, libraries=None):
+def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=None, libraries=None,
+                   library_shares=None):
     """A ``dataset.make_sequence`` motion function on the library clips of ``split`` (of
-    ``libraries``, `resolve_libraries`): the seed picks a clip (weighted by length), optional
-    augmentation (`augment`), a crop of the requested duration (the whole clip when shorter) and
-    an HOI composition (``compose.compose``)."""
+    ``libraries``, `resolve_libraries`): the seed picks a clip (weighted by length; with
+    ``library_shares``, one share per library, each library's clips together weigh its share, among
+    the libraries that have clips in the split), optional augmentation (`augment`), a crop of the
+    requested duration (the whole clip when shorter) and an HOI composition (``compose.compose``)."""
     from .compose import ComposeConfig, compose
 
-    pool = list(clips if clips is not None else load_libraries(libraries, REAL_SPLIT[split]))
+    if clips is not None:
+        by_lib = [list(clips)]
+    else:
+        by_lib = [load_library(REAL_SPLIT[split], p) for p in resolve_libraries(libraries)]
+    if library_shares is not None and len(library_shares) != len(by_lib):
+        raise ValueError(f"library_shares: {len(library_shares)} shares for {len(by_lib)} libraries")
+    pool = [c for lib in by_lib for c in lib]
     if not pool:
         raise ValueError(f"real_motion_fn: the library has no clips in split {split!r}")
     cc = compose_config or ComposeConfig()
     w = np.array([c.n_frames for c in pool], np.float64)
+    if library_shares is not None:
+        share = [float(s) if lib else 0.0 for s, lib in zip(library_shares, by_lib)]
+        w = np.concatenate([np.array([c.n_frames for c in lib], np.float64) / max(sum(c.n_frames for c in lib), 1)
+                            * s for s, lib in zip(share, by_lib)])
 
     def fn(seed, duration_s, fps, _synth_config=None):
         if abs(fps - FPS) > 1e-6:
@@ -252,7 +264,7 @@ def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=
 def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: int, seed: int,
                         real_share: float = 0.5, noise=None, train_noise=None, progress: bool = True,
                         overwrite: bool = False, compose_config=None, name: str = "imuhoi-mixed",
-                        libraries=None) -> dict:
+                        libraries=None, library_shares=None) -> dict:
     """The training mixture: in each of train / val / test, the first round(n * (1 - real_share))
     sequences are procedural (exactly those of ``dataset.build_dataset`` with the same seed) and
     the rest real-motion HOI (clips of that split of ``libraries``, `resolve_libraries`: the
@@ -278,8 +290,8 @@ def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: 
 
     synth_cfg = SynthConfig()
     cc = compose_config
-    fns = {s: real_motion_fn(s, s == "train", cc, libraries=libraries) for s in ("train", "val", "test")
-           if counts[s] and real_share > 0}
+    fns = {s: real_motion_fn(s, s == "train", cc, libraries=libraries, library_shares=library_shares)
+           for s in ("train", "val", "test") if counts[s] and real_share > 0}
     credits = library_credits(libraries)
     splits = {s: [] for s in dataset.SPLITS}
     seqs = {}
@@ -314,7 +326,7 @@ def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: 
         "source": "mixed: imuhoi_jax.synth.generate_motion and imuhoi_jax.compose on the real-motion "
                   f"libraries {', '.join(c['name'] for c in credits)} (imuhoi_jax.realmotion) + "
                   "imuhoi_jax.imu.synthesize_imus; " + " ".join(c["credit"] for c in credits),
-        "libraries": credits,
+        "libraries": credits, "library_shares": library_shares,
         "created_by": f"imuhoi_jax {__version__} (imuhoi_jax.realmotion.build_mixed_dataset)",
         "fps": FPS, "seed": int(seed), "real_share": float(real_share), "splits": splits,
         "generator": synth_cfg.to_dict(), "compose": (cc or ComposeConfig()).to_dict(),

@@ -70,10 +70,9 @@ DEFAULT_WEIGHTS = {
     # stage III (official; obj_trans 0.1 with root, 1.0 without)
     "obj_trans": 0.1, "obj_trans_imu": 0.1, "offset_dir": 0.1, "offset_len": 0.1, "hoi_offset": 0.2,
     "vel_consistency": 0.1, "acc_consistency": 0.01, "gate_smooth": 0.01, "fk_smooth": 0.01,
-    # the gate towards the branch that is right (``gate_branch_target``); off unless a config sets it
+    # the gate towards the branch contact says is right (``gate_branch_target``); off unless a config sets it
     "gate_branch": 0.0,
 }  # fmt: skip
-GATE_TARGET_SCALE_M = 0.05  # the branch-error scale of the gate's target distribution
 # loss terms only baselines have (kept out of DEFAULT_WEIGHTS so the main model's saved configs
 # are unchanged); TrainConfig.weights may override them
 BASELINE_WEIGHTS = {"leaf_joints": 1.0, "all_joints": 1.0, "gravity": 1.0}
@@ -109,7 +108,7 @@ class TrainConfig:
     (``synth``: n_train, n_val, n_test, n_long, seed, and optionally real_share, the share of
     real-motion HOI sequences (``realmotion.build_mixed_dataset``), compose, a
     ``compose.ComposeConfig`` dict, and libraries, the real-motion libraries by path
-    (``realmotion.resolve_libraries``; default the shipped CMU one)).
+    (``realmotion.resolve_libraries``; default the shipped CMU one) with optional library_shares).
     model: overrides of ``model.ModelConfig`` fields. stages: {"1"|"2"|"3"|"joint": StageConfig}.
     augment: ``imu.NoiseConfig`` fields of the training noise (applied inside the jitted step).
     switches of the paper-only Stage I items: use_focal, use_integral, fit_temperature
@@ -317,16 +316,21 @@ def stage3_terms(s3, joints_rel, root, batch, mask, vmask, fps) -> dict:
     terms["acc_consistency"] = L.l2_dist(a_pred, _backward_vel(_backward_vel(gt, fps), fps), amask)
     terms["gate_smooth"] = L.temporal_smoothness(s3["gate_weights"], mask)
     terms["fk_smooth"] = L.temporal_smoothness(fk.reshape(*fk.shape[:2], 6), mask)
-    target = gate_branch_target(jnp.concatenate([fk, s3["obj_pos_imu"][:, :, None]], 2), gt)
+    target = gate_branch_target(contact)
     terms["gate_branch"] = L.masked_mean(-jnp.sum(target * jnp.log(s3["gate_weights"] + 1e-8), -1), mask)
     return terms
 
 
-def gate_branch_target(branches, gt, scale: float = GATE_TARGET_SCALE_M):
-    """What the gate should weigh: softmax(-e_k / scale) over the branches' errors e_k (no gradient).
-    branches (..., 3, 3) = (FK left, FK right, IMU) positions; gt (..., 3). -> (..., 3)."""
-    e = jnp.sqrt(jnp.sum((branches - gt[..., None, :]) ** 2, -1) + 1e-12)
-    return jax.lax.stop_gradient(jax.nn.softmax(-e / scale, -1))
+def gate_branch_target(contact):
+    """What the gate should weigh, from the ground-truth contact: a holding hand's FK branch (both
+    halves in a two-hand hold: the object is rigid in either hand), the IMU branch when no hand
+    holds (the object rests or flies: nothing but its IMU follows it). An error-based target
+    (softmax of the branches' errors) was tried first and taught the gate to follow a nearby hand
+    it was not holding (docs/model.md). contact (..., 2) bool -> (..., 3) over (L, R, IMU)."""
+    c = contact.astype(jnp.float32)
+    none = 1.0 - jnp.max(c, -1, keepdims=True)
+    t = jnp.concatenate([c, none], -1)
+    return t / jnp.sum(t, -1, keepdims=True)
 
 
 def stage_losses(params, mcfg, tcfg: TrainConfig, stage: str, batch, key):
@@ -508,7 +512,7 @@ def _load_data(tcfg: TrainConfig, workdir: Path, progress: bool, cache_mb: float
                 build_mixed_dataset(ddir, s["n_train"], s["n_val"], s["n_test"], s.get("n_long", 0), s["seed"],
                                     real_share=s["real_share"], noise=NoiseConfig.default(), progress=progress,
                                     compose_config=ComposeConfig.from_dict(s.get("compose", {})),
-                                    libraries=s.get("libraries"))
+                                    libraries=s.get("libraries"), library_shares=s.get("library_shares"))
             else:
                 build_dataset(ddir, s["n_train"], s["n_val"], s["n_test"], s.get("n_long", 0), s["seed"],
                               noise=NoiseConfig.default(), progress=progress)

@@ -487,15 +487,10 @@ def test_fused_init_shifts_only_the_fused_recurrence(setup):
 
 
 def test_gate_branch_target():
-    """softmax(-error / 5 cm) over (FK left, FK right, IMU) against numpy, without gradient."""
-    from imuhoi_jax.train import GATE_TARGET_SCALE_M, gate_branch_target
+    """The gate's target from contact: the holding hand's FK branch, halves in a two-hand hold,
+    the IMU branch when no hand holds."""
+    from imuhoi_jax.train import gate_branch_target
 
-    rng = np.random.default_rng(0)
-    br = rng.normal(0, 0.1, (7, 3, 3)).astype(np.float32)
-    gt = rng.normal(0, 0.1, (7, 3)).astype(np.float32)
-    e = np.linalg.norm(br - gt[:, None], axis=-1)
-    ref = np.exp(-e / GATE_TARGET_SCALE_M)
-    ref /= ref.sum(-1, keepdims=True)
-    np.testing.assert_allclose(np.asarray(gate_branch_target(jnp.asarray(br), jnp.asarray(gt))), ref, rtol=1e-5, atol=1e-6)
-    g = jax.grad(lambda b: jnp.sum(gate_branch_target(b, jnp.asarray(gt)) * jnp.arange(3.0)))(jnp.asarray(br))
-    assert not np.any(np.asarray(g))
+    c = jnp.array([[False, False], [True, False], [False, True], [True, True]])
+    np.testing.assert_allclose(np.asarray(gate_branch_target(c)),
+                               [[0, 0, 1], [1, 0, 0], [0, 1, 0], [0.5, 0.5, 0]], atol=0)
