@@ -87,6 +87,7 @@ class Fixed:
     beta: jax.Array
     tau: jax.Array
     dt: float = struct.field(pytree_node=False, default=1.0 / 30.0)
+    contact_cap: bool = struct.field(pytree_node=False, default=False)  # cfg.gate_contact_cap
 
     @property
     def n_frames(self) -> int:
@@ -116,6 +117,7 @@ def _prepare(params, cfg, x, init, gt_obj_pos, root_override):
         p0=jnp.asarray(init.obj_pos, jnp.float32), gt_obj_pos=jnp.asarray(gt_obj_pos, jnp.float32),
         obj_pos_imu_only=s3["obj_pos_imu_only"], model_obj_pos=s3["obj_pos"],
         beta=jnp.asarray(p3["beta"], jnp.float32), tau=jnp.asarray(p3["tau"], jnp.float32), dt=1.0 / cfg.fps,
+        contact_cap=bool(cfg.gate_contact_cap),
     )  # fmt: skip
 
 
@@ -156,7 +158,10 @@ def gate_weights(fx: Fixed, beta, tau, dz=None, dlogpi=None, dlogit=None, head: 
         z = z + dz
     if dlogpi is not None:  # β (log(π + 1e-6) + δlogπ) = β log(π + 1e-6) + β δlogπ
         z = z + beta * dlogpi
-    return stage3.gate_weights(z, prior, beta, tau, head)
+    cap = None
+    if fx.contact_cap:
+        cap = jax.nn.sigmoid(fx.contact_logits if dlogit is None else fx.contact_logits + dlogit)
+    return stage3.gate_weights(z, prior, beta, tau, head, cap)
 
 
 def fuse(fx: Fixed, beta, tau, dz=None, dlogpi=None, dlogit=None) -> dict:

@@ -125,6 +125,8 @@ class ModelConfig:
     tau: float = 5.0
     learn_beta_tau: bool = False
     wrist_input: str = "root_relative"
+    # Stage III: an FK branch's gate weight is at most its hand's contact probability (stage3.gate_weights)
+    gate_contact_cap: bool = False
     head: str = "fusion"
     # performance
     fuse_heads: bool = True  # in step (streaming)

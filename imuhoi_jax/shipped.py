@@ -154,7 +154,8 @@ def headline(folder) -> list[dict]:
     except ValueError:
         return []
     rows = []
-    for label, r in (("synthetic test", res), ("real-motion test", res.get("real_test"))):
+    for label, r in (("synthetic test", res), ("real-motion test", res.get("real_test")),
+                     ("real-motion test B", res.get("real_test_b"))):
         f = ((r or {}).get("protocols", {}).get("with_root", {}) or {}).get("fusion")
         if not f:
             continue

@@ -12,7 +12,8 @@
   p_O(0) of S0.
 - gate (rnn_with_init, init = [d_L, d_R] (6)): in = contact probabilities (2) + object velocity
   (3) + object IMU (9) -> z (3); w = softmax((z + β log(π + 1e-6)) / τ) (paper Eq. 8, with
-  1e-6 keeping log finite at π = 0).
+  1e-6 keeping log finite at π = 0); with ``cfg.gate_contact_cap`` each FK weight is then scaled
+  by its hand's contact probability and the IMU branch takes the rest.
 - fusion (paper Eq. 2 / 9): p̂_O(t) = Σ_k w_k p_k, k in (L, R, IMU), as one ``lax.scan`` whose
   carry is p̂_O(t-1).
 
@@ -82,11 +83,18 @@ def gate_logits(z, prior, beta, tau):
     return (z + beta * jnp.log(prior + 1e-6)) / jnp.maximum(tau, 1e-3)
 
 
-def gate_weights(z, prior, beta, tau, head: str = "fusion"):
-    """Paper Eq. (8) with the head switch. -> w (..., 3) over (L, R, IMU)."""
+def gate_weights(z, prior, beta, tau, head: str = "fusion", cap=None):
+    """Paper Eq. (8) with the head switch. cap (..., 2) or None: each FK branch's weight is at most
+    its hand's contact probability (``cfg.gate_contact_cap``: w_s <- w_s p_s, the IMU branch takes
+    the rest), so that a hand that holds nothing cannot pull the object. -> w (..., 3) over
+    (L, R, IMU)."""
     logits = gate_logits(z, prior, beta, tau)
     if head == "fusion":
-        return jax.nn.softmax(logits, -1)
+        w = jax.nn.softmax(logits, -1)
+        if cap is None:
+            return w
+        fk = w[..., :2] * cap
+        return jnp.concatenate([fk, 1.0 - jnp.sum(fk, -1, keepdims=True)], -1)
     if head == "fk_only":
         w2 = jax.nn.softmax(logits[..., :2], -1)
         return jnp.concatenate([w2, jnp.zeros_like(w2[..., :1])], -1)
@@ -142,7 +150,7 @@ def heads_apply(p, cfg, x, s1, wrist_rel, wrist_world, states, step: bool, head:
         pos.append(fk_position(wrist_world[..., s, :], x.obj_ori, u, length))
     g_in = jnp.concatenate([prob, s1["obj_vel"], x.obj], -1)
     z, new["gate"] = rnn_apply(p["gate"], g_in, states["gate"], step, cfg.unroll, cfg.hoist_lstm_input)
-    w = gate_weights(z, s1["contact_prior"], p["beta"], p["tau"], head)
+    w = gate_weights(z, s1["contact_prior"], p["beta"], p["tau"], head, prob if cfg.gate_contact_cap else None)
     w_fk = gate_weights(z, s1["contact_prior"], p["beta"], p["tau"], "fk_only")
     out = {
         "offset_dir": jnp.stack(us, -2), "offset_len": jnp.stack(ls, -1),

@@ -494,3 +494,27 @@ def test_gate_branch_target():
     c = jnp.array([[False, False], [True, False], [False, True], [True, True]])
     np.testing.assert_allclose(np.asarray(gate_branch_target(c)),
                                [[0, 0, 1], [1, 0, 0], [0, 1, 0], [0.5, 0.5, 0]], atol=0)
+
+
+def test_gate_contact_cap():
+    """cfg.gate_contact_cap: each FK weight times its hand's contact probability, the IMU branch
+    takes the rest (numpy), and analysis.gate_weights applies the same cap."""
+    from imuhoi_jax import analysis
+
+    rng = np.random.default_rng(1)
+    z = rng.normal(0, 2, (9, 3)).astype(np.float32)
+    logit = rng.normal(0, 2, (9, 2)).astype(np.float32)
+    prob = 1 / (1 + np.exp(-logit))
+    prior = np.asarray(stage1.contact_prior(jnp.asarray(prob)))
+    logits = (z + 5.0 * np.log(prior + 1e-6)) / 5.0
+    w = np.exp(logits - logits.max(-1, keepdims=True))
+    w /= w.sum(-1, keepdims=True)
+    ref = np.concatenate([w[:, :2] * prob, 1 - (w[:, :2] * prob).sum(-1, keepdims=True)], -1)
+    got = stage3.gate_weights(jnp.asarray(z), jnp.asarray(prior), 5.0, 5.0, "fusion", jnp.asarray(prob))
+    np.testing.assert_allclose(np.asarray(got), ref, rtol=1e-5, atol=1e-6)
+    assert np.all(np.asarray(got)[:, :2] <= prob + 1e-6)
+    zeros = jnp.zeros((9, 3))
+    fx = analysis.Fixed(z=jnp.asarray(z), contact_logits=jnp.asarray(logit), prior=jnp.asarray(prior), p_left=zeros,
+                        p_right=zeros, obj_vel=zeros, p0=jnp.zeros(3), gt_obj_pos=zeros, obj_pos_imu_only=zeros,
+                        model_obj_pos=zeros, beta=jnp.float32(5.0), tau=jnp.float32(5.0), contact_cap=True)
+    np.testing.assert_allclose(np.asarray(analysis.gate_weights(fx, 5.0, 5.0)), ref, rtol=1e-5, atol=1e-6)
