@@ -51,9 +51,20 @@ def main():
     ap.add_argument("--compare", default=None, help="other weights to evaluate on the same sets (comparison.md)")
     ap.add_argument("--credits", default=None, help="CREDITS.md of the weights (training data, credits, license)")
     ap.add_argument("--license", default=str(ROOT / "LICENSE"), help="LICENSE of the weights")
+    ap.add_argument("--model-set", action="append", default=[], metavar="FIELD=JSON",
+                    help="change a model-config field of the shipped weights (e.g. gate_contact_cap=true: "
+                         "a switch that needs no training), evaluated and saved that way")
     a = ap.parse_args()
     run, data = Path(a.run), Path(a.data)
     params, cfg = load_weights(run / "weights")
+    overrides = {}
+    for kv in a.model_set:
+        k, _, v = kv.partition("=")
+        overrides[k] = json.loads(v)
+    if overrides:
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, **overrides)
     t0 = time.time()
     res = E.evaluate(params, cfg, load_split(data, "test"))
     res["weights"] = a.name
@@ -73,6 +84,7 @@ def main():
     if out.exists():
         shutil.rmtree(out)
     saved = json.loads((run / "weights" / "config.json").read_text())
+    (saved["model"] if "model" in saved else saved).update(overrides)
     train_manifest = load_manifest(saved["dataset"]) if "dataset" in saved else None
     dataset = {"evaluation": _summary(load_manifest(data)),
                "training": _summary(train_manifest) if train_manifest else None}  # fmt: skip
