@@ -134,12 +134,18 @@ def test_weights_command_reads_licenses_and_figures_from_disk(tmp_path, monkeypa
 def test_weights_command_on_the_shipped_folders(capsys):
     assert cli.main(["weights"]) == 0
     out = capsys.readouterr().out
+    expected = {"MIT License": "MIT", "Attribution-NonCommercial 4.0 International": "CC-BY-NC-4.0"}
+    licenses = []
     for name in shipped.names():
         first = (ROOT / "weights" / name / "LICENSE").read_text().splitlines()[0]
-        assert first == "MIT License" and f"{name}" in out
+        assert first in expected and f"{name}" in out
+        licenses.append(expected[first])
         m = json.loads((ROOT / "weights" / name / "metrics.json").read_text())
         assert f"Obj Err {m['protocols']['with_root']['fusion']['obj_err_cm']:.2f} cm" in out
-    assert out.count("license:        MIT") == len(shipped.names())
+        if "Bandai" in (ROOT / "weights" / name / "CREDITS.md").read_text():  # trained on CC BY-NC motion
+            assert expected[first] == "CC-BY-NC-4.0", name
+    for lic in set(licenses):
+        assert out.count(f"license:        {lic}") == licenses.count(lic)
 
 
 def test_default_cache_dir_follows_xdg(monkeypatch, tmp_path):
