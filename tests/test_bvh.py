@@ -262,13 +262,18 @@ def test_parser_never_crashes(cut, junk):
     assert np.all(np.isfinite(c.frames)) and c.frames.shape[1] == sum(map(len, c.channels))
 
 
+def _convert(src, out, *args):
+    """``imuhoi convert bvh --root src --out out --quiet *args`` in a subprocess."""
+    return subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
+                           str(out), "--quiet", *args], capture_output=True, text=True, timeout=300)
+
+
 def test_cli_convert_bvh(tmp_path):
     src = tmp_path / "in"
     src.mkdir()
     (src / "clip.bvh").write_text(FIXTURE.read_text())
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
-                        str(out), "--quiet"], capture_output=True, text=True, timeout=300)
+    r = _convert(src, out)
     assert r.returncode == 0, r.stderr
     from imuhoi_jax import data
 
@@ -278,8 +283,7 @@ def test_cli_convert_bvh(tmp_path):
     # a bad file: one line naming file and line, exit 2, nothing written
     (src / "zbad.bvh").write_text(TINY.replace("Frame Time: 0.5", "Frame Time: 0"))
     out2 = tmp_path / "out2"
-    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
-                        str(out2), "--quiet"], capture_output=True, text=True, timeout=300)
+    r = _convert(src, out2)
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "zbad.bvh:18:" in r.stderr and "Traceback" not in r.stderr
     assert not out2.exists()
@@ -537,8 +541,7 @@ def test_cli_convert_bvh_bandai_and_mixed(tmp_path):
     src.mkdir()
     (src / "walk.bvh").write_text(BANDAI_WALK.read_text())
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
-                        str(out), "--quiet", "--objects", "none"], capture_output=True, text=True, timeout=300)
+    r = _convert(src, out, "--objects", "none")
     assert r.returncode == 0, r.stderr
     from imuhoi_jax import data
 
@@ -553,14 +556,12 @@ def test_cli_convert_bvh_bandai_and_mixed(tmp_path):
     mixed.frames[:, mixed.channel_start[j]:mixed.channel_start[j] + 3] = mixed.offsets[j]
     bvh.write_bvh(src / "zmixed.bvh", mixed)
     out2 = tmp_path / "out2"
-    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
-                        str(out2), "--quiet"], capture_output=True, text=True, timeout=300)
+    r = _convert(src, out2)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0
     assert "zmixed.bvh:" in r.stderr and "mixed position-channel conventions" in r.stderr and not out2.exists()
     # a rig without a joint that carries an IMU (the left forearm renamed away): refused, one line
     (src / "zmixed.bvh").unlink()
     (src / "walk.bvh").write_text(BANDAI_WALK.read_text().replace("LowerArm_L", "Elbow_L"))
-    r = subprocess.run([sys.executable, "-m", "imuhoi_jax.cli", "convert", "bvh", "--root", str(src), "--out",
-                        str(out2), "--quiet"], capture_output=True, text=True, timeout=300)
+    r = _convert(src, out2)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and not out2.exists()
     assert "walk.bvh:1:" in r.stderr and "'left_elbow'" in r.stderr and "LowerArm_L" in r.stderr
