@@ -58,8 +58,7 @@ def main(argv=None) -> int:
     for folder in a.data:
         seqs = dataset.load_split(folder, a.split)[: a.max_seq]
         acc = {k: [] for k in ("fk_err", "wrist_err", "offset_err", "latch_gt", "latch_fused", "fused", "imu",
-                               "w_fk_hold", "w_imu_hold", "prob_hold", "path_ratio", "path_true_m",
-                               "w_fk_hold_frames")}
+                               "w_fk_hold", "w_imu_hold", "prob_hold", "path_ratio", "path_true_m")}
         for s in seqs:
             init = inputs.init_from_ground_truth(s)
             x = inputs.prepare_inputs(s, cfg, init)
@@ -92,7 +91,7 @@ def main(argv=None) -> int:
                     prev = s3["obj_pos"][t0 - 1] if t0 > 0 else p_gt[0]
                     o_fu = R[t0].T @ (prev - wr_pred[t0, h])
                     lat_gt[sel], lat_fu[sel] = o_gt, o_fu
-                p_lat_gt = wr_pred[:, h] + np.einsum("tij,j->ti", R, np.zeros(3)) + np.einsum("tij,tj->ti", R, lat_gt)
+                p_lat_gt = wr_pred[:, h] + np.einsum("tij,tj->ti", R, lat_gt)
                 p_lat_fu = wr_pred[:, h] + np.einsum("tij,tj->ti", R, lat_fu)
                 acc["fk_err"] += np.linalg.norm(fk - p_gt, axis=-1)[m].tolist()
                 acc["wrist_err"] += np.linalg.norm(wr_pred[:, h] - wr_gt[:, h], axis=-1)[m].tolist()
