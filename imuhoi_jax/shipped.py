@@ -13,7 +13,7 @@ shipped name (:func:`resolve`: an existing path wins). This module imports no JA
 
 from __future__ import annotations
 
-import importlib.resources
+import importlib.util
 import json
 import os
 from pathlib import Path
@@ -34,20 +34,21 @@ _SPDX = {
 def root() -> Path | None:
     """The folder that holds the shipped ``<name>/`` weights folders, or None when there is none.
 
-    ``importlib.resources`` on ``imuhoi_jax._weights`` (a wheel's ``site-packages/imuhoi_jax/
-    _weights``, an editable install's ``weights/``); without any install (a checkout on
+    The location of the package ``imuhoi_jax._weights`` (``importlib.util.find_spec``, the folder
+    ``importlib.resources`` gives: a wheel's ``site-packages/imuhoi_jax/_weights``, an editable
+    install's ``weights/``); without any install (a checkout on
     ``PYTHONPATH``) the checkout's ``weights/`` beside the package."""
+    # the package's spec, not an import of it: importing would run weights/__init__.py and leave a
+    # __pycache__/ among the weights folders
     try:
-        found = importlib.resources.files(PACKAGE)
+        spec = importlib.util.find_spec(PACKAGE)
     except ModuleNotFoundError:
-        found = None
-    if found is not None:
-        try:
-            p = Path(os.fspath(found))
-        except TypeError:  # not on a file system (a zipped install): orbax needs real files
-            raise RuntimeError(f"{PACKAGE} is not installed as files ({found!r}); install the wheel unzipped") from None
-        if p.is_dir():
-            return p
+        spec = None
+    for loc in (spec.submodule_search_locations or []) if spec is not None else []:
+        p = Path(os.fspath(loc))
+        if not p.is_dir():  # not on a file system (a zipped install): orbax needs real files
+            raise RuntimeError(f"{PACKAGE} is not installed as files ({loc!r}); install the wheel unzipped")
+        return p
     checkout = Path(__file__).resolve().parents[1] / "weights"
     return checkout if (checkout / "__init__.py").is_file() else None
 

@@ -52,9 +52,16 @@ def test_license_is_an_spdx_string_with_license_files():
 
 
 def test_shipped_weights_resolve_through_importlib_resources():
-    """In this (editable) install, imuhoi_jax._weights is the checkout's weights/ folder."""
-    res = Path(os.fspath(importlib.resources.files(shipped.PACKAGE)))
-    assert res.resolve() == (ROOT / "weights").resolve()
+    """In this (editable) install, imuhoi_jax._weights is the checkout's weights/ folder; shipped.root()
+    finds it without importing the package (no __pycache__/ among the weights folders)."""
+    assert shipped.root().resolve() == (ROOT / "weights").resolve()
+    assert not (ROOT / "weights" / "__pycache__").exists()
+    dont_write = sys.dont_write_bytecode
+    sys.dont_write_bytecode = True
+    try:
+        res = Path(os.fspath(importlib.resources.files(shipped.PACKAGE)))
+    finally:
+        sys.dont_write_bytecode = dont_write
     assert shipped.root().resolve() == res.resolve()
     on_disk = sorted(p.name for p in (ROOT / "weights").iterdir() if (p / "config.json").is_file())
     assert shipped.names() == on_disk and {"imuhoi-synth-v1", "imuhoi-v2-real"} <= set(on_disk)
