@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from imuhoi_jax import body, bvh  # noqa: E402
 from imuhoi_jax.convert.common import Resampler  # noqa: E402
-from imuhoi_jax.rest_pose import _rotvec  # noqa: E402
+from imuhoi_jax.synth_motion import R_to_aa  # noqa: E402
 from imuhoi_jax.rotations_np import geodesic_deg  # noqa: E402
 
 BUCKET = 1024
@@ -66,7 +66,7 @@ def fk_error(clip, r, fk) -> float:
 
 
 def hinge_share(pose, j, axis) -> float:
-    rv = _rotvec(pose[:, j])
+    rv = R_to_aa(pose[:, j])
     a = np.linalg.norm(rv, axis=-1)
     return float(np.abs(rv[:, axis]).sum() / max(a.sum(), 1e-12))
 

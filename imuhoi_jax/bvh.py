@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from . import body
-from .synth_motion import min_rot, rot_axis
+from .synth_motion import aa_to_R, min_rot, rot_axis
 
 __all__ = ["BVHError", "BVHClip", "read_bvh", "write_bvh", "bvh_forward_kinematics", "SKELETONS",
            "detect_skeleton", "load_joint_map", "retarget", "smpl_clip"]
@@ -839,13 +839,6 @@ def _twist_angle(Q, d) -> np.ndarray:
     return np.angle(np.exp(2j * np.arctan2(q[..., 1:] @ d, q[..., 0])))
 
 
-def _axis_angle(d, ang) -> np.ndarray:
-    """Rotations by ``ang`` (...,) about the unit axis d (Rodrigues). -> (..., 3, 3)."""
-    K = np.array([[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]])
-    s, c = np.sin(ang)[..., None, None], np.cos(ang)[..., None, None]
-    return np.eye(3) + s * K + (1 - c) * (K @ K)
-
-
 def _insert_missing(Gs, off_red, idx, rpar):
     """Insert the SMPL joints a rig lacks (docs/real-motion.md, "Sparse rigs").
 
@@ -877,8 +870,8 @@ def _insert_missing(Gs, off_red, idx, rpar):
             out += [c] if idx[c] is not None else hanging(c)
         return out
 
-    d_len = np.linalg.norm(body.default_offsets(1.75).astype(np.float64), axis=-1)
     d_def = body.default_offsets(1.75).astype(np.float64)
+    d_len = np.linalg.norm(d_def, axis=-1)
     # process parents first; a mapped joint's rest position is known, a missing one's is set here
     for j in missing:
         p = body.SMPL_PARENTS[j]
@@ -899,7 +892,7 @@ def _insert_missing(Gs, off_red, idx, rpar):
             d = R[c] - R[j]
             d = d / np.linalg.norm(d)
             theta = _twist_angle(np.swapaxes(Gs[:, p], -1, -2) @ Gs[:, c], d)
-            Gs[:, j] = Gs[:, p] @ _axis_angle(d, f * theta)
+            Gs[:, j] = Gs[:, p] @ aa_to_R((f * theta)[:, None] * d)
         else:
             Gs[:, j] = Gs[:, p]
     offsets = np.zeros((24, 3))

@@ -207,20 +207,26 @@ def trans_err_window(pred_root, gt_root, mask=None, window: int = 30):
     |(r_pred[t+W] - r_pred[t]) - (r_gt[t+W] - r_gt[t])| for every t with frames t and t+W valid
     (articulate's FullMotionEvaluator, used by TransPose / PIP). (T, 3) -> (sum, number of windows).
     """
-    p, g = jnp.asarray(pred_root, jnp.float32), jnp.asarray(gt_root, jnp.float32)
-    m = _mask(mask, p.shape[0])
-    W = int(window)
-    if W < 1:
-        raise ValueError(f"window: expected >= 1 frame, found {window}")
+    p, g, m, W = _root_pair(pred_root, gt_root, mask, window, "window")
     if p.shape[0] <= W:
         return jnp.float32(0.0), jnp.int32(0)
     d = (p[W:] - p[:-W]) - (g[W:] - g[:-W])
     return _sum_count(safe_norm(d) * CM, m[W:] & m[:-W])
 
 
+def _root_pair(pred_root, gt_root, mask, frames, name):
+    """float32 roots (T, 3), the valid-frame mask (T,) and a frame count >= 1 named ``name``."""
+    p, g = jnp.asarray(pred_root, jnp.float32), jnp.asarray(gt_root, jnp.float32)
+    n = int(frames)
+    if n < 1:
+        raise ValueError(f"{name}: expected >= 1 frame, found {frames}")
+    return p, g, _mask(mask, p.shape[0]), n
+
+
 PATH_MIN_M = 0.5  # a sequence whose true root travels less has no path ratio (weight 0)
 
 
+@functools.partial(jax.jit, static_argnames=("hop",))
 def path_ratio(pred_root, gt_root, mask=None, hop: int = 15):
     """Horizontal root path length, predicted over true (issue 23; DESIGN section 12).
 
@@ -229,11 +235,7 @@ def path_ratio(pred_root, gt_root, mask=None, hop: int = 15):
     frames. A sequence whose true path is shorter than ``PATH_MIN_M`` gets weight 0; otherwise
     (ratio * valid frames, valid frames), so pooling weights sequences by their frames.
     (T, 3) -> (sum, count)."""
-    p, g = jnp.asarray(pred_root, jnp.float32), jnp.asarray(gt_root, jnp.float32)
-    m = _mask(mask, p.shape[0])
-    H = int(hop)
-    if H < 1:
-        raise ValueError(f"hop: expected >= 1 frame, found {hop}")
+    p, g, m, H = _root_pair(pred_root, gt_root, mask, hop, "hop")
     if p.shape[0] <= H:
         return jnp.float32(0.0), jnp.int32(0)
     # samples t = 0, H, 2H, ...: a hop counts when both ends are valid (masks are valid prefixes)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import body
-from .synth_motion import min_rot
+from .synth_motion import R_to_aa, min_rot
 
 TPOSE_TOL_DEG = 20.0  # the zero-pose T-pose test's tolerance on every bone direction
 HINGE_MIN_RANGE_DEG = 20.0  # below this a hinge's flexion axis is not estimated from the motion
@@ -75,25 +75,6 @@ def _triad(v1, v2, t1, t2) -> np.ndarray:
         return np.stack([e1, e2, np.cross(e1, e2)], 1)
 
     return frame(t1, t2) @ frame(v1, v2).T
-
-
-def _rotvec(R) -> np.ndarray:
-    """(..., 3, 3) -> rotation vectors (..., 3) (angle in rad times axis)."""
-    c = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    ang = np.arccos(c)
-    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
-    axis = v / np.maximum(s, 1e-12)
-    # near 180 degrees the skew part vanishes: the axis from the symmetric part
-    near = (ang > np.pi - 1e-3)
-    if np.any(near):
-        Rn = R[near]
-        d = np.sqrt(np.maximum((np.diagonal(Rn, 0, -2, -1) + 1.0) / 2.0, 0.0))
-        k = np.argmax(d, -1)
-        a = np.take_along_axis(Rn, k[:, None, None], -2)[:, 0] / (2 * np.maximum(d[np.arange(len(k)), k], 1e-12))[:, None]
-        a[np.arange(len(k)), k] = d[np.arange(len(k)), k]
-        axis[near] = _unit(a)
-    return axis * ang[..., None]
 
 
 def _chain_vector(clip, a: int, b: int, trans) -> np.ndarray:
@@ -176,7 +157,7 @@ def _hinge_axis(clip, idx, G, P, owner: str, child: str):
     d_up = _unit(P[:, b] - P[:, a])
     d_lo = _unit(P[:, tip] - P[:, b])
     k = int(np.argmax(np.sum(d_up * d_lo, -1)))  # straightest frame
-    rv = _rotvec(Rrel @ Rrel[k].T)
+    rv = R_to_aa(Rrel @ np.swapaxes(Rrel[k], -1, -2))
     # flexion is about an axis across the limb: the twist about the lower bone (pronation, tibial
     # rotation) is taken out before the principal axis
     bone = _unit(Rrel[k] @ _chain_vector(clip, b, tip, clip.offsets))
