@@ -3,8 +3,17 @@ path of the fused root velocity, of the trunk branch's regressed velocity and of
 velocity alone, each over the true path, with the mean foot weight (TransPose-style fusion).
 
     .venv/bin/python experiments/diagnose_root.py --weights imuhoi-v3-two-studio --data runs/real-test-b [--match walk]
+        [--split val] [--rows] [--json experiments/results/diagnose_root.json]
+
+(the sets: experiments/make_test_sets.py; ``runs/bandai-val`` is read with ``--split val``).
 
 Paths on 0.5 s hops like ``metrics.path_ratio``; sequences whose true root travels < 0.5 m are skipped.
+The stance branch is also taken apart: ``stance_true_legs`` (true joints, the predicted stance
+foot), ``stance_true_foot`` (predicted joints, the true stance foot), ``stance_oracle`` (both
+true: what the stance rule itself loses on rolling, sliding feet), with ``stride_ratio`` (95th
+percentile foot spread), ``stance_oracle_copy_rule`` / ``stride_ratio_copy_rule`` (the true pose
+with the feet and hands copying their parent's rotation, as the model's poser does) and the
+thighs' ``thigh_err_deg`` / ``thigh_swing_ratio``.
 """
 
 from __future__ import annotations
@@ -18,6 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 BUCKET = 512
+FOOT = (10, 11)
 
 
 def path(v_or_p, fps, hop=15, is_vel=False):
@@ -26,23 +36,59 @@ def path(v_or_p, fps, hop=15, is_vel=False):
     return float(np.linalg.norm((p[idx + hop] - p[idx])[:, [0, 2]], axis=-1).sum())
 
 
+def stride(jr):
+    """The 95th percentile of the horizontal distance between the feet: jr (T, 24, 3) -> m."""
+    return float(np.percentile(np.linalg.norm((jr[:, FOOT[0]] - jr[:, FOOT[1]])[:, [0, 2]], axis=-1), 95))
+
+
+def thigh_errors(jr, jr_true, R0):
+    """The predicted thighs (hip -> knee) against the true ones, both legs, in the pelvis-IMU frame:
+    mean angle (deg) and the swing ratio, std over time of the forward (z) component predicted over
+    true. jr, jr_true (T, 24, 3); R0 (T, 3, 3)."""
+    err, swing = [], []
+    for hip, knee in ((1, 4), (2, 5)):
+        u = [np.einsum("tji,tj->ti", R0, j[:, knee] - j[:, hip]) for j in (jr, jr_true)]
+        u = [v / np.linalg.norm(v, axis=-1, keepdims=True) for v in u]
+        err.append(np.degrees(np.arccos(np.clip((u[0] * u[1]).sum(-1), -1, 1))).mean())
+        swing.append(np.std(u[0][:, 2]) / np.std(u[1][:, 2]))
+    return {"thigh_err_deg": float(np.mean(err)), "thigh_swing_ratio": float(np.mean(swing))}
+
+
+def stance_velocity(jr, left, fps):
+    """-(foot displacement) of the chosen stance foot: jr (T, 24, 3) root-relative joints, left (T,)
+    bool (True: the left foot stands). -> (T, 3) m/s, 0 at t = 0 (as stage2.translation_apply)."""
+    d = np.diff(jr, axis=0, prepend=jr[:1]) * fps
+    return -np.where(left[:, None], d[:, FOOT[0]], d[:, FOOT[1]])
+
+
+def true_stance_left(s, jr_true, fps):
+    """The ground-truth stance foot: the contacting one; both or neither -> the slower one."""
+    fc = np.asarray(s.foot_contact, bool)
+    v = np.linalg.norm(np.diff(np.asarray(s.joints)[:, FOOT], axis=0, prepend=np.asarray(s.joints)[:1, FOOT]), axis=-1)
+    return np.where(fc[:, 0] != fc[:, 1], fc[:, 0], v[:, 0] <= v[:, 1])
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--weights", default="imuhoi-v3-two-studio")
     ap.add_argument("--data", nargs="+", required=True)
     ap.add_argument("--match", default="", help="only sequences whose activity contains this")
+    ap.add_argument("--rows", action="store_true", help="also print one line per sequence")
+    ap.add_argument("--split", default="test", help="the dataset split to read (test; val for runs/bandai-val)")
+    ap.add_argument("--json", default=None, help="add the summaries to this JSON file ({weights: {data+match: summary}})")
     a = ap.parse_args(argv)
     import jax
     import jax.numpy as jnp
 
-    from imuhoi_jax import dataset, inputs, model
+    from imuhoi_jax import dataset, inputs, model, stage2
     from imuhoi_jax.checkpoint import load_weights
+    from imuhoi_jax.convert.common import forward_kinematics_np
 
     params, cfg = load_weights(a.weights)
     run = jax.jit(lambda x, i: model.run(params, cfg, x, i))
     for folder in a.data:
         rows = []
-        for s in dataset.load_split(folder, "test"):
+        for s in dataset.load_split(folder, a.split):
             if a.match not in s.activity:
                 continue
             true = path(np.asarray(s.root), cfg.fps)
@@ -54,16 +100,43 @@ def main(argv=None) -> int:
             n = -(-T // BUCKET) * BUCKET
             out = run(jax.tree.map(lambda v: jnp.concatenate([v, jnp.repeat(v[-1:], n - T, 0)], 0), x), init)
             o = jax.tree.map(lambda v: np.asarray(v)[:T], out)
+            jr_true = np.asarray(s.joints) - np.asarray(s.root)[:, None]
+            left_pred = o.foot_contact_prob[:, 0] >= o.foot_contact_prob[:, 1]
+            left_true = true_stance_left(s, jr_true, cfg.fps)
+            pose_copy = np.asarray(s.pose, np.float64).copy()
+            pose_copy[:, list(stage2.COPY_JOINTS)] = np.eye(3)
+            jr_copy = forward_kinematics_np(s.offsets, pose_copy, np.zeros((T, 3)))[1]
             rows.append({"name": s.name, "activity": s.activity.split("+")[0], "true_m": round(true, 2),
                          "fused": path(o.root, cfg.fps) / true,
                          "trunk_vel": path(o.root_vel_trunk, cfg.fps, is_vel=True) / true,
                          "stance_vel": path(o.root_vel_stance, cfg.fps, is_vel=True) / true,
-                         "foot_weight": float(np.mean(o.foot_weight))})
+                         "foot_weight": float(np.mean(o.foot_weight)),
+                         # the stance branch taken apart: predicted or true legs (J_rel), stance foot
+                         # chosen by the predicted foot contact or by the true one
+                         "stance_true_legs": path(stance_velocity(jr_true, left_pred, cfg.fps), cfg.fps, is_vel=True) / true,
+                         "stance_true_foot": path(stance_velocity(o.joints_rel, left_true, cfg.fps), cfg.fps, is_vel=True) / true,
+                         "stance_oracle": path(stance_velocity(jr_true, left_true, cfg.fps), cfg.fps, is_vel=True) / true,
+                         # the true pose under the model's copy rule (feet and hands copy their
+                         # parent's rotation, stage2.COPY_JOINTS): what that rule alone adds
+                         "stance_oracle_copy_rule": path(stance_velocity(jr_copy, left_true, cfg.fps), cfg.fps, is_vel=True) / true,
+                         "stride_ratio_copy_rule": stride(jr_copy) / stride(jr_true),
+                         "stance_foot_agree": float(np.mean(left_pred == left_true)),
+                         "pelvis_height_ratio": float(np.mean(-o.joints_rel[:, FOOT, 1].min(-1)) / np.mean(-jr_true[:, FOOT, 1].min(-1))),
+                         "stride_ratio": stride(o.joints_rel) / stride(jr_true),
+                         **thigh_errors(o.joints_rel, jr_true, np.asarray(x.imu_ori)[:T, 0])})
         w = np.array([r["true_m"] for r in rows])
         summary = {k: round(float(np.average([r[k] for r in rows], weights=w)), 3)
-                   for k in ("fused", "trunk_vel", "stance_vel", "foot_weight")}
+                   for k in rows[0] if k not in ("name", "activity", "true_m")}
+        if a.rows:
+            for r in rows:
+                print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()}))
         print(folder, a.match or "all", f"{len(rows)} sequences, {w.sum():.1f} m true path;",
               "path over true (path-weighted):", json.dumps(summary))
+        if a.json:
+            out = json.loads(Path(a.json).read_text()) if Path(a.json).exists() else {}
+            out.setdefault(str(a.weights), {})[f"{folder} {a.match or 'all'}"] = {
+                "n_sequences": len(rows), "true_path_m": round(float(w.sum()), 1), **summary}
+            Path(a.json).write_text(json.dumps(out, indent=1) + "\n")
     return 0
 
 

@@ -7,7 +7,9 @@
 - ``runs/real-test``: real test A, 40 crops of CMU subject 06 with composed HOI
   (``realmotion.build_mixed_dataset(..., real_share=1.0, seed=7)``);
 - ``runs/real-test-b``: real test B, 60 crops of the Bandai ``elderly`` clips (never trained on)
-  with composed HOI, from ``experiments/motion/bandai`` (CC BY-NC 4.0).
+  with composed HOI, from ``experiments/motion/bandai`` (CC BY-NC 4.0);
+- ``runs/bandai-val``: a diagnosis set, 40 crops of the Bandai validation clips (seed 7; never
+  trained on, the styles of the training clips), for ``experiments/diagnose_root.py --split val``.
 
 All with the realistic test-time sensor noise (``imu.NoiseConfig.preset("default")``).
 """
@@ -37,6 +39,10 @@ def main() -> int:
         realmotion.build_mixed_dataset(runs / "real-test-b", 0, 0, 60, 0, seed=7, real_share=1.0, noise=nz,
                                        libraries=[ROOT / "experiments" / "motion" / "bandai"],
                                        name="imuhoi-real-test-b")
+    if not (runs / "bandai-val" / "manifest.json").exists():
+        realmotion.build_mixed_dataset(runs / "bandai-val", 0, 40, 0, 0, seed=7, real_share=1.0, noise=nz,
+                                       libraries=[ROOT / "experiments" / "motion" / "bandai"],
+                                       name="imuhoi-bandai-val")
     return 0
 
 

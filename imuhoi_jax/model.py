@@ -75,7 +75,9 @@ class ModelConfig:
     bringing them to the range of the 6D features). fps: the model's frame rate (Δt = 1 / fps).
     Switches (ablations): contact_moving_logit (the official third contact logit, supervisable
     with ``obj_moving``), use_stationarity_gate, use_temperature (T in params["stage1"]
-    ["temperature"], 1 until fitted on validation), floor_constraint / floor_y, learn_beta_tau (a
+    ["temperature"], 1 until fitted on validation), floor_constraint / floor_y, stance_foot_vel (the
+    stance-foot velocity adds the legs SubPoser's world velocity of that foot, so a rolling or
+    sliding stance foot is no longer read as standing still; stage2.translation_apply), learn_beta_tau (a
     flag for the trainer: β, τ always carry gradients, training updates them only when set).
     head: "fusion" | "fk_only" | "imu_only" (what ``obj_pos`` is). wrist_input: "root_relative"
     (default) | "world", the FK branches' wrist-position input. Performance only (same numbers):
@@ -116,6 +118,8 @@ class ModelConfig:
     trunk_layers: int = 2
     floor_constraint: bool = True
     floor_y: float = 0.0
+    # Stage II: the stance branch adds the stance foot's own predicted world velocity (stage2.translation_apply)
+    stance_foot_vel: bool = False
     # Stage III
     fk_hidden: int = 128
     fk_layers: int = 2

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import json
 from pathlib import Path
 
@@ -191,9 +192,50 @@ def redraw_body(c: Clip, rng, height_scale=(0.88, 1.12), proportion_sd: float = 
     return floor_align(c.replace(offsets=off, root=root))
 
 
+def reverse(c: Clip) -> Clip:
+    """Played backwards: a forward walk becomes a backward one, the feet still planted."""
+    return c.replace(pose=c.pose[::-1].copy(), root=c.root[::-1].copy(), name=c.name + "~r")
+
+
+def crouch(c: Clip, deg: float, plant_s: float = 0.1) -> Clip:
+    """A more crouched gait: both thighs flexed by ``deg`` about the pelvis's lateral axis, both
+    shanks turned back by ``deg`` about it (the knees bend by 2 ``deg``), the feet keep their world
+    orientation. The root follows the standing foot, so that foot stays where it stood: the root
+    moves by minus the displacement the change gives the lower foot (left / right blended by their
+    height difference, smoothed over ``plant_s``). Bone lengths are unchanged. ``deg`` in [0, 45].
+    Not exact while both feet are down: the same flexion lifts a front foot and lowers a back one,
+    so in double support the feet end a few cm off the floor or below it (at 12° on a CMU walk, up
+    to 7 cm; `augment` floor-aligns the result)."""
+    from .synth_motion import rot_axis
+
+    if not 0.0 <= deg <= 45.0:
+        raise ValueError(f"crouch: deg {deg} outside [0, 45]")
+    g, j = c.joints()
+    G0 = g[:, 0]
+    back = G0 @ rot_axis(0, np.radians(deg)) @ np.swapaxes(G0, -1, -2)  # about the pelvis's x, world
+    pose = c.pose.copy()
+    for hip, knee, ankle in ((1, 4, 7), (2, 5, 8)):
+        pose[:, hip] = rot_axis(0, -np.radians(deg)) @ c.pose[:, hip]  # knee forward
+        g_thigh = G0 @ pose[:, hip]
+        g_shank = back @ g[:, knee]
+        pose[:, knee] = np.swapaxes(g_thigh, -1, -2) @ g_shank
+        pose[:, ankle] = np.swapaxes(g_shank, -1, -2) @ g[:, ankle]
+    _, j2 = c.replace(pose=pose).joints()
+    feet = (10, 11)
+    left = 1.0 / (1.0 + np.exp(np.clip((j[:, feet[0], 1] - j[:, feet[1], 1]) / 0.01, -50, 50)))
+    k = max(1, round(plant_s * c.fps))
+    left = np.convolve(np.pad(left, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
+    d = j2[:, feet] - j[:, feet]
+    root = c.root - (left[:, None] * d[:, 0] + (1.0 - left[:, None]) * d[:, 1])
+    return c.replace(pose=pose, root=root, name=c.name + f"~c{deg:.0f}")
+
+
 def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool = True,
-            redraw: bool = True) -> Clip:
-    """Random mirror, time warp (log-uniform in ``warp``), heading and body. Deterministic in rng."""
+            redraw: bool = True, reverse_p: float = 0.0, crouch_p: float = 0.0, crouch_deg=(0.0, 15.0)) -> Clip:
+    """Random mirror, time warp (log-uniform in ``warp``), heading and body; with ``reverse_p`` and
+    ``crouch_p`` > 0 also `reverse` and `crouch` (uniform in ``crouch_deg``). Deterministic in rng;
+    the draws of the last two come after the others, so without them a seed gives the clip it gave
+    before they existed."""
     if rng.random() < mirror_p:
         c = mirror(c)
     if warp is not None:
@@ -202,6 +244,10 @@ def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool
         c = rotate_heading(c, float(rng.uniform(-np.pi, np.pi)))
     if redraw:
         c = redraw_body(c, rng)
+    if reverse_p > 0 and rng.random() < reverse_p:
+        c = reverse(c)
+    if crouch_p > 0 and rng.random() < crouch_p:
+        c = floor_align(crouch(c, float(rng.uniform(*crouch_deg))))
     return c
 
 
@@ -219,11 +265,12 @@ MIN_TRAIN_FRAMES = 126  # a training crop holds one whole 120-frame window
 
 
 def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=None, libraries=None,
-                   library_shares=None):
+                   library_shares=None, motion_augment=None):
     """A ``dataset.make_sequence`` motion function on the library clips of ``split`` (of
     ``libraries``, `resolve_libraries`): the seed picks a clip (weighted by length; with
     ``library_shares``, one share per library, each library's clips together weigh its share, among
-    the libraries that have clips in the split), optional augmentation (`augment`), a crop of the
+    the libraries that have clips in the split), optional augmentation (`augment`, with the keyword
+    arguments ``motion_augment``), a crop of the
     requested duration (the whole clip when shorter) and an HOI composition (``compose.compose``)."""
     from .compose import ComposeConfig, compose
 
@@ -237,6 +284,10 @@ def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=
     if not pool:
         raise ValueError(f"real_motion_fn: the library has no clips in split {split!r}")
     cc = compose_config or ComposeConfig()
+    aug = dict(motion_augment or {})
+    bad = sorted(set(aug) - (set(inspect.signature(augment).parameters) - {"c", "rng"}))
+    if bad:
+        raise ValueError(f"motion_augment: unknown keys {bad} (see realmotion.augment)")
     w = np.array([c.n_frames for c in pool], np.float64)
     if library_shares is not None:
         share = [float(s) if lib else 0.0 for s, lib in zip(library_shares, by_lib)]
@@ -250,7 +301,7 @@ def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=
         for _ in range(20):
             c = pool[int(rng.choice(len(pool), p=w / w.sum()))]
             if augment_motion:
-                c = augment(c, rng)
+                c = augment(c, rng, **aug)
             if not augment_motion or c.n_frames >= MIN_TRAIN_FRAMES:
                 break
         n = min(c.n_frames, int(round(duration_s * fps)))
@@ -264,13 +315,14 @@ def real_motion_fn(split: str, augment_motion: bool, compose_config=None, clips=
 def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: int, seed: int,
                         real_share: float = 0.5, noise=None, train_noise=None, progress: bool = True,
                         overwrite: bool = False, compose_config=None, name: str = "imuhoi-mixed",
-                        libraries=None, library_shares=None) -> dict:
+                        libraries=None, library_shares=None, motion_augment=None) -> dict:
     """The training mixture: in each of train / val / test, the first round(n * (1 - real_share))
     sequences are procedural (exactly those of ``dataset.build_dataset`` with the same seed) and
     the rest real-motion HOI (clips of that split of ``libraries``, `resolve_libraries`: the
-    shipped CMU library by default; subject-disjoint; train clips augmented); ``long`` is
+    shipped CMU library by default; subject-disjoint; train clips augmented by `augment` with the
+    keyword arguments ``motion_augment``); ``long`` is
     procedural. -> manifest (written) with ``real_share``, the libraries' credits and licenses,
-    and each sequence's ``source``."""
+    each sequence's ``source`` and, when given, ``motion_augment``."""
     import time
 
     from tqdm import tqdm
@@ -290,7 +342,8 @@ def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: 
 
     synth_cfg = SynthConfig()
     cc = compose_config
-    fns = {s: real_motion_fn(s, s == "train", cc, libraries=libraries, library_shares=library_shares)
+    fns = {s: real_motion_fn(s, s == "train", cc, libraries=libraries, library_shares=library_shares,
+                             motion_augment=motion_augment)
            for s in ("train", "val", "test") if counts[s] and real_share > 0}
     credits = library_credits(libraries)
     splits = {s: [] for s in dataset.SPLITS}
@@ -336,6 +389,8 @@ def build_mixed_dataset(out_dir, n_train: int, n_val: int, n_test: int, n_long: 
         "durations_s": {"train_val_test": list(dataset.TRAIN_DURATION_S), "long": list(dataset.LONG_DURATION_S)},
         "n_frames": total, "sequences": seqs, "sha256": data.dataset_hash(out, list(seqs)),
     }
+    if motion_augment:
+        manifest["motion_augment"] = dict(motion_augment)
     data.write_manifest(out, manifest)
     manifest["build_seconds"] = time.perf_counter() - t0
     return manifest

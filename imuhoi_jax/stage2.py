@@ -26,7 +26,11 @@ Translation (TransPose-style, causal):
   -> root velocity in the pelvis frame (3), rotated to world with R_0.
 - stance-foot velocity: the more likely contacting foot f stays put, so the root moves by minus
   its FK displacement: v_stance = -(J_rel,f(t) - J_rel,f(t-1)) fps + R_0 b (b: a learned bias,
-  pelvis frame, ``params["stage2"]["stance_bias"]``, zero at init).
+  pelvis frame, ``params["stage2"]["stance_bias"]``, zero at init). With ``cfg.stance_foot_vel``
+  the foot need not stand still: b also holds the legs SubPoser's velocity of foot f (pelvis
+  frame), since J_f = root + J_rel,f makes v_root = v_f - dJ_rel,f / dt an identity. Real feet
+  roll and slide: with the true joints and the TransPose rule the path comes out 0.94x the true
+  one on CMU 06's walks (experiments/diagnose_root.py, ``stance_oracle``). Off by default.
 - fusion weight w = (clip(max σ(foot logits), 0.5, 0.9) - 0.5) / 0.4; v_root = lerp(trunk
   (world), stance, w) = (1 - w) v_trunk + w v_stance, m/s.
 - integration r(t) = r(t-1) + v_root(t) Δt, Δt = 1 / fps, r(-1) = S0 root; floor constraint
@@ -191,7 +195,11 @@ def translation_apply(p, cfg, x, pose_out, prev_joints_rel, states, step: bool):
     v_trunk = jnp.einsum("...ij,...j->...i", R0, v_local)
     left = foot_prob[..., 0] >= foot_prob[..., 1]
     foot_d = jnp.where(left[..., None], d[..., FOOT_JOINTS[0], :], d[..., FOOT_JOINTS[1], :])
-    v_stance = -foot_d + jnp.einsum("...ij,...j->...i", R0, p["stance_bias"])
+    b = p["stance_bias"]
+    if cfg.stance_foot_vel:  # J_f = root + J_rel,f, so v_root = v_f - dJ_rel,f / dt exactly
+        b = b + jnp.where(left[..., None], pose_out["joint_vel"][..., FOOT_VEL_ROWS[0], :],
+                          pose_out["joint_vel"][..., FOOT_VEL_ROWS[1], :])
+    v_stance = -foot_d + jnp.einsum("...ij,...j->...i", R0, b)
     v = v_trunk + w[..., None] * (v_stance - v_trunk)
     out = {"foot_contact_logits": foot_logits, "foot_contact_prob": foot_prob, "foot_weight": w,
            "trunk_joint_vel": trunk_vel, "root_vel_local": v_local, "root_vel_trunk": v_trunk,

@@ -108,7 +108,8 @@ class TrainConfig:
     (``synth``: n_train, n_val, n_test, n_long, seed, and optionally real_share, the share of
     real-motion HOI sequences (``realmotion.build_mixed_dataset``), compose, a
     ``compose.ComposeConfig`` dict, and libraries, the real-motion libraries by path
-    (``realmotion.resolve_libraries``; default the shipped CMU one) with optional library_shares).
+    (``realmotion.resolve_libraries``; default the shipped CMU one) with optional library_shares,
+    and motion_augment, keyword arguments of ``realmotion.augment`` for the real training clips).
     model: overrides of ``model.ModelConfig`` fields. stages: {"1"|"2"|"3"|"joint": StageConfig}.
     augment: ``imu.NoiseConfig`` fields of the training noise (applied inside the jitted step).
     switches of the paper-only Stage I items: use_focal, use_integral, fit_temperature
@@ -512,7 +513,8 @@ def _load_data(tcfg: TrainConfig, workdir: Path, progress: bool, cache_mb: float
                 build_mixed_dataset(ddir, s["n_train"], s["n_val"], s["n_test"], s.get("n_long", 0), s["seed"],
                                     real_share=s["real_share"], noise=NoiseConfig.default(), progress=progress,
                                     compose_config=ComposeConfig.from_dict(s.get("compose", {})),
-                                    libraries=s.get("libraries"), library_shares=s.get("library_shares"))
+                                    libraries=s.get("libraries"), library_shares=s.get("library_shares"),
+                                    motion_augment=s.get("motion_augment"))
             else:
                 build_dataset(ddir, s["n_train"], s["n_val"], s["n_test"], s.get("n_long", 0), s["seed"],
                               noise=NoiseConfig.default(), progress=progress)

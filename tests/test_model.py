@@ -518,3 +518,29 @@ def test_gate_contact_cap():
                         p_right=zeros, obj_vel=zeros, p0=jnp.zeros(3), gt_obj_pos=zeros, obj_pos_imu_only=zeros,
                         model_obj_pos=zeros, beta=jnp.float32(5.0), tau=jnp.float32(5.0), contact_cap=True)
     np.testing.assert_allclose(np.asarray(analysis.gate_weights(fx, 5.0, 5.0)), ref, rtol=1e-5, atol=1e-6)
+
+
+def test_stance_foot_vel_is_the_exact_root_velocity(setup):
+    """With cfg.stance_foot_vel, true joints and true foot velocities give the true root velocity
+    whichever foot the contact head picks (J_f = root + J_rel,f); the TransPose rule (the flag off)
+    is off by the picked foot's world velocity."""
+    s = setup
+    seq, x, fps = s["seq"], s["x"], 30.0
+    p2 = dict(s["params"]["stage2"], stance_bias=jnp.zeros(3))
+    _, joints = body.forward_kinematics(jnp.asarray(seq["offsets"]), jnp.asarray(seq["pose"]), jnp.asarray(seq["root"]))
+    jr = joints - jnp.asarray(seq["root"])[:, None]
+    R0 = x.imu_ori[:, 0]
+    T = jr.shape[0]
+    pose_out = {"context": jnp.zeros((T, s["cfg"].context_dim)), "joints_rel": jr,
+                "joint_vel": stage2.velocity_targets(joints, R0, fps)}
+    st = stage2.initial_states(p2, s["init"])
+    v_true, _ = stage2.root_velocity_targets(jnp.asarray(seq["root"]), R0, fps)
+    outs = {}
+    for flag in (True, False):
+        cfg = dataclasses.replace(s["cfg"], stance_foot_vel=flag)
+        outs[flag], _ = stage2.translation_apply(p2, cfg, x, pose_out, nn.shift_prev(jr), st, step=False)
+    np.testing.assert_allclose(outs[True]["root_vel_stance"][1:], v_true[1:], atol=1e-3)  # float32 x fps
+    left = np.asarray(outs[False]["foot_contact_prob"][:, 0] >= outs[False]["foot_contact_prob"][:, 1])
+    foot_v = np.diff(np.asarray(joints)[:, [10, 11]], axis=0) * fps
+    expect = np.asarray(v_true)[1:] - np.where(left[1:, None], foot_v[:, 0], foot_v[:, 1])
+    np.testing.assert_allclose(outs[False]["root_vel_stance"][1:], expect, atol=1e-3)

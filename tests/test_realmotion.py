@@ -75,6 +75,67 @@ def test_redraw_body_keeps_rotations_and_floor(library):
     assert not np.allclose(ratio, 1.0) and np.all((ratio > 0.7) & (ratio < 1.3))
 
 
+def test_reverse_plays_backwards(library):
+    c = library[0]  # 002_01, a walk
+    r = realmotion.reverse(c)
+    _, j = c.joints()
+    _, jr = r.joints()
+    np.testing.assert_allclose(jr, j[::-1], atol=1e-12)
+    np.testing.assert_allclose(realmotion.reverse(r).pose, c.pose)
+
+
+def test_crouch_flexes_hips_bends_knees_keeps_the_standing_foot(library):
+    """Analytic: in the pelvis frame each thigh turns forward by deg about x and each shank back by
+    deg; the feet keep their world orientation; where one foot clearly stands, it does not move."""
+    from imuhoi_jax.synth_motion import rot_axis
+
+    c = library[0]
+    np.testing.assert_allclose(realmotion.crouch(c, 0.0).root, c.root, atol=1e-12)
+    with pytest.raises(ValueError, match="crouch: deg 50"):
+        realmotion.crouch(c, 50.0)
+    deg = 12.0
+    k = realmotion.crouch(c, deg)
+    g, j = c.joints()
+    gk, jk = k.joints()
+    np.testing.assert_allclose(k.offsets, c.offsets)
+    np.testing.assert_allclose(gk[:, [7, 8, 10, 11]], g[:, [7, 8, 10, 11]], atol=1e-12)
+    G0t = np.swapaxes(g[:, 0], -1, -2)
+    for (a, b), ang in (((1, 4), -deg), ((2, 5), -deg), ((4, 7), deg), ((5, 8), deg)):
+        want = rot_axis(0, np.radians(ang)) @ (G0t @ (j[:, b] - j[:, a])[..., None])
+        np.testing.assert_allclose((G0t @ (jk[:, b] - jk[:, a])[..., None]), want, atol=1e-9)
+    bend = lambda gg: np.degrees(np.arccos(np.clip((gg[:, 1, :, 1] * gg[:, 4, :, 1]).sum(-1), -1, 1)))
+    assert np.median(bend(gk) - bend(g)) > 1.5 * deg  # the knee bends by ~2 deg
+    assert (j[:, 0, 1] - jk[:, 0, 1]).mean() > 0.02  # the pelvis comes down
+    stand = np.abs(j[:, 10, 1] - j[:, 11, 1]) > 0.04  # one foot 4 cm above the other
+    low = np.where(j[:, 10, 1] < j[:, 11, 1], 10, 11)
+    t = np.flatnonzero(stand[2:-2] & stand[:-4] & stand[4:]) + 2  # and 2 frames either side
+    assert len(t) > 10
+    err = np.linalg.norm(jk[t, low[t]] - j[t, low[t]], axis=-1)
+    assert err.max() < 1e-3
+
+
+def test_motion_augment_options(library):
+    rng = lambda: np.random.default_rng(11)
+    a = realmotion.augment(library[0], rng())
+    b = realmotion.augment(library[0], rng(), reverse_p=0.0, crouch_p=0.0)  # the draws are skipped
+    np.testing.assert_array_equal(a.root, b.root)
+    names = {realmotion.augment(library[0], np.random.default_rng(s), reverse_p=0.5, crouch_p=0.5).name
+             for s in range(12)}
+    assert any("~r" in n for n in names) and any("~c" in n for n in names)
+    with pytest.raises(ValueError, match=r"motion_augment: unknown keys \['crouchp'\]"):
+        realmotion.real_motion_fn("train", True, motion_augment={"crouchp": 1.0})
+
+
+def test_mixed_dataset_motion_augment(tmp_path):
+    aug = {"reverse_p": 1.0, "crouch_p": 1.0, "crouch_deg": [5.0, 10.0]}
+    m = realmotion.build_mixed_dataset(tmp_path / "mix", 2, 1, 0, 0, seed=4, real_share=1.0, progress=False,
+                                       motion_augment=aug)
+    assert m["motion_augment"] == aug
+    acts = {k: v["activity"] for k, v in m["sequences"].items()}
+    assert all("~r" in acts[f"train_{i:04d}"] and "~c" in acts[f"train_{i:04d}"] for i in range(2))
+    assert "~" not in acts["val_0000"]  # validation clips are never augmented
+
+
 def _segments(mask):
     m = np.concatenate([[False], mask, [False]]).astype(int)
     d = np.diff(m)
