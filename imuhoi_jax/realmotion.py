@@ -204,8 +204,8 @@ def crouch(c: Clip, deg: float, plant_s: float = 0.1) -> Clip:
     moves by minus the displacement the change gives the lower foot (left / right blended by their
     height difference, smoothed over ``plant_s``). Bone lengths are unchanged. ``deg`` in [0, 45].
     Not exact while both feet are down: the same flexion lifts a front foot and lowers a back one,
-    so in double support the feet end a few cm off the floor or below it (at 12° on a CMU walk, up
-    to 7 cm; `augment` floor-aligns the result)."""
+    so in double support the feet end a few cm off the floor or below it (`augment` floor-aligns
+    the result)."""
     from .synth_motion import rot_axis
 
     if not 0.0 <= deg <= 45.0:
