@@ -31,6 +31,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 BUCKET = 512
 
 
+def pad_to_bucket(tree, T):
+    """Every (T, ...) leaf padded at the end with its last frame to a multiple of BUCKET frames (the
+    model is causal, so frames [0, T) are unchanged): one compile per bucket, not per length."""
+    import jax
+    import jax.numpy as jnp
+
+    n = -(-T // BUCKET) * BUCKET
+    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], n - T, 0)], 0), tree)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--weights", default="imuhoi-v2-real")
@@ -63,9 +73,8 @@ def main(argv=None) -> int:
             init = inputs.init_from_ground_truth(s)
             x = inputs.prepare_inputs(s, cfg, init)
             T = s.n_frames
-            n = -(-T // BUCKET) * BUCKET  # padded at the end (the model is causal): one compile per bucket
-            pad = lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], n - T, 0)], 0)  # noqa: E731
-            out = run_both(jax.tree.map(pad, x), init, pad(jnp.asarray(s.root, jnp.float32)))
+            xp, root_gt = pad_to_bucket((x, jnp.asarray(s.root, jnp.float32)), T)
+            out = run_both(xp, init, root_gt)
             s1, s2, root_pred, s3 = jax.tree.map(lambda v: np.asarray(v)[:T], out)
             R = np.asarray(s.obj_imu_ori, np.float64)  # the object frame (IMU)
             wr_pred = s2["joints_rel"][:, body.HAND_JOINTS] + np.asarray(s.root)[:, None]

@@ -26,7 +26,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-BUCKET = 512
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from diagnose_fusion import pad_to_bucket  # noqa: E402
+
 FOOT = (10, 11)
 
 
@@ -61,7 +63,7 @@ def stance_velocity(jr, left, fps):
     return -np.where(left[:, None], d[:, FOOT[0]], d[:, FOOT[1]])
 
 
-def true_stance_left(s, jr_true, fps):
+def true_stance_left(s):
     """The ground-truth stance foot: the contacting one; both or neither -> the slower one."""
     fc = np.asarray(s.foot_contact, bool)
     v = np.linalg.norm(np.diff(np.asarray(s.joints)[:, FOOT], axis=0, prepend=np.asarray(s.joints)[:1, FOOT]), axis=-1)
@@ -78,7 +80,6 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="add the summaries to this JSON file ({weights: {data+match: summary}})")
     a = ap.parse_args(argv)
     import jax
-    import jax.numpy as jnp
 
     from imuhoi_jax import dataset, inputs, model, stage2
     from imuhoi_jax.checkpoint import load_weights
@@ -97,12 +98,11 @@ def main(argv=None) -> int:
             init = inputs.init_from_ground_truth(s)
             x = inputs.prepare_inputs(s, cfg, init)
             T = s.n_frames
-            n = -(-T // BUCKET) * BUCKET
-            out = run(jax.tree.map(lambda v: jnp.concatenate([v, jnp.repeat(v[-1:], n - T, 0)], 0), x), init)
+            out = run(pad_to_bucket(x, T), init)
             o = jax.tree.map(lambda v: np.asarray(v)[:T], out)
             jr_true = np.asarray(s.joints) - np.asarray(s.root)[:, None]
             left_pred = o.foot_contact_prob[:, 0] >= o.foot_contact_prob[:, 1]
-            left_true = true_stance_left(s, jr_true, cfg.fps)
+            left_true = true_stance_left(s)
             pose_copy = np.asarray(s.pose, np.float64).copy()
             pose_copy[:, list(stage2.COPY_JOINTS)] = np.eye(3)
             jr_copy = forward_kinematics_np(s.offsets, pose_copy, np.zeros((T, 3)))[1]
