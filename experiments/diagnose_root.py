@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diagnose_fusion import pad_to_bucket  # noqa: E402
 
 FOOT = (10, 11)
+ANKLE = (7, 8)
 
 
 def path(v_or_p, fps, hop=15, is_vel=False):
@@ -56,11 +57,12 @@ def thigh_errors(jr, jr_true, R0):
     return {"thigh_err_deg": float(np.mean(err)), "thigh_swing_ratio": float(np.mean(swing))}
 
 
-def stance_velocity(jr, left, fps):
-    """-(foot displacement) of the chosen stance foot: jr (T, 24, 3) root-relative joints, left (T,)
-    bool (True: the left foot stands). -> (T, 3) m/s, 0 at t = 0 (as stage2.translation_apply)."""
+def stance_velocity(jr, left, fps, joints=FOOT):
+    """-(displacement) of the chosen stance foot's joint: jr (T, 24, 3) root-relative joints, left
+    (T,) bool (True: the left foot stands), joints the (left, right) stance joints. -> (T, 3) m/s,
+    0 at t = 0 (as stage2.translation_apply)."""
     d = np.diff(jr, axis=0, prepend=jr[:1]) * fps
-    return -np.where(left[:, None], d[:, FOOT[0]], d[:, FOOT[1]])
+    return -np.where(left[:, None], d[:, joints[0]], d[:, joints[1]])
 
 
 def true_stance_left(s):
@@ -120,6 +122,9 @@ def main(argv=None) -> int:
                          # parent's rotation, stage2.COPY_JOINTS): what that rule alone adds
                          "stance_oracle_copy_rule": path(stance_velocity(jr_copy, left_true, cfg.fps), cfg.fps, is_vel=True) / true,
                          "stride_ratio_copy_rule": stride(jr_copy) / stride(jr_true),
+                         # the ankles as the stance point (they do not hang on the ankle rotation)
+                         "stance_ankle": path(stance_velocity(o.joints_rel, left_pred, cfg.fps, ANKLE), cfg.fps, is_vel=True) / true,
+                         "stance_oracle_ankle": path(stance_velocity(jr_true, left_true, cfg.fps, ANKLE), cfg.fps, is_vel=True) / true,
                          "stance_foot_agree": float(np.mean(left_pred == left_true)),
                          "pelvis_height_ratio": float(np.mean(-o.joints_rel[:, FOOT, 1].min(-1)) / np.mean(-jr_true[:, FOOT, 1].min(-1))),
                          "stride_ratio": stride(o.joints_rel) / stride(jr_true),

@@ -37,6 +37,7 @@ SUBJECT_SPLITS = {"002": "train", "005": "train", "003": "val", "006": "test"}
 _MIRROR = [body.JOINT_NAMES.index(n.replace("left", "#").replace("right", "left").replace("#", "right"))
            for n in body.JOINT_NAMES]
 _M = np.diag([-1.0, 1.0, 1.0])
+_FEET = (10, 11)
 FOOT_CLEARANCE = 0.02  # m, the lowest foot joint above the floor (bvh.retarget's clearance)
 
 
@@ -221,21 +222,55 @@ def crouch(c: Clip, deg: float, plant_s: float = 0.1) -> Clip:
         pose[:, knee] = np.swapaxes(g_thigh, -1, -2) @ g_shank
         pose[:, ankle] = np.swapaxes(g_shank, -1, -2) @ g[:, ankle]
     _, j2 = c.replace(pose=pose).joints()
-    feet = (10, 11)
-    left = 1.0 / (1.0 + np.exp(np.clip((j[:, feet[0], 1] - j[:, feet[1], 1]) / 0.01, -50, 50)))
-    k = max(1, round(plant_s * c.fps))
-    left = np.convolve(np.pad(left, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
-    d = j2[:, feet] - j[:, feet]
-    root = c.root - (left[:, None] * d[:, 0] + (1.0 - left[:, None]) * d[:, 1])
+    left = _left_stands(j, c.fps, plant_s)[:, None]
+    d = j2[:, _FEET] - j[:, _FEET]
+    root = c.root - (left * d[:, 0] + (1.0 - left) * d[:, 1])
     return c.replace(pose=pose, root=root, name=c.name + f"~c{deg:.0f}")
 
 
+def _left_stands(j, fps: float, plant_s: float):
+    """How much the left foot is the standing one, from the feet's height difference (1 cm
+    scale), smoothed over ``plant_s``. j (T, 24, 3) world joints. -> (T,) in [0, 1]."""
+    left = 1.0 / (1.0 + np.exp(np.clip((j[:, _FEET[0], 1] - j[:, _FEET[1], 1]) / 0.01, -50, 50)))
+    k = max(1, round(plant_s * fps))
+    return np.convolve(np.pad(left, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
+
+
+def stride(c: Clip, k: float, plant_s: float = 0.1) -> Clip:
+    """Shorter (``k`` < 1) or longer steps at the same cadence: each hip's and knee's local
+    rotation keeps its clip mean M and has its deviation from it scaled, M exp(k log(Mᵀ R)); the
+    ankles keep their local rotation. The root's horizontal velocity loses the change the edit
+    gives the standing foot's velocity (left / right blended as in `crouch`), so the standing foot
+    stays planted and the path shrinks or grows with the steps; its height follows the standing
+    foot frame by frame. ``k`` in [0.5, 1.5]."""
+    from .synth_motion import R_to_aa, aa_to_R
+
+    if not 0.5 <= k <= 1.5:
+        raise ValueError(f"stride: k {k} outside [0.5, 1.5]")
+    pose = c.pose.copy()
+    for jt in (1, 2, 4, 5):  # hips, knees
+        U, _, Vt = np.linalg.svd(c.pose[:, jt].mean(0))
+        M = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt  # the chordal mean rotation
+        pose[:, jt] = M @ aa_to_R(k * R_to_aa(M.T @ c.pose[:, jt]))
+    _, j = c.joints()
+    _, j2 = c.replace(pose=pose).joints()
+    left = _left_stands(j, c.fps, plant_s)[:, None]
+    d = j2[:, _FEET] - j[:, _FEET]
+    dd = np.diff(d, axis=0, prepend=d[:1])  # how the edit changes each foot's per-frame step
+    root = c.root.copy()
+    root[:, [0, 2]] -= np.cumsum(left * dd[:, 0] + (1.0 - left) * dd[:, 1], 0)[:, [0, 2]]
+    root[:, 1] -= (left * d[:, 0] + (1.0 - left) * d[:, 1])[:, 1]
+    return c.replace(pose=pose, root=root, name=c.name + f"~s{k:.2f}")
+
+
 def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool = True,
-            redraw: bool = True, reverse_p: float = 0.0, crouch_p: float = 0.0, crouch_deg=(0.0, 15.0)) -> Clip:
-    """Random mirror, time warp (log-uniform in ``warp``), heading and body; with ``reverse_p`` and
-    ``crouch_p`` > 0 also `reverse` and `crouch` (uniform in ``crouch_deg``). Deterministic in rng;
-    the draws of the last two come after the others, so without them a seed gives the clip it gave
-    before they existed."""
+            redraw: bool = True, reverse_p: float = 0.0, crouch_p: float = 0.0, crouch_deg=(0.0, 15.0),
+            stride_p: float = 0.0, stride_k=(0.6, 1.05)) -> Clip:
+    """Random mirror, time warp (log-uniform in ``warp``), heading and body; with ``reverse_p``,
+    ``crouch_p`` and ``stride_p`` > 0 also `reverse`, `crouch` (uniform in ``crouch_deg``) and
+    `stride` (uniform in ``stride_k``). Deterministic in rng; the draws of the last three come
+    after the others, each only when its probability is > 0, so without them a seed gives the clip
+    it gave before they existed."""
     if rng.random() < mirror_p:
         c = mirror(c)
     if warp is not None:
@@ -248,6 +283,8 @@ def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool
         c = reverse(c)
     if crouch_p > 0 and rng.random() < crouch_p:
         c = floor_align(crouch(c, float(rng.uniform(*crouch_deg))))
+    if stride_p > 0 and rng.random() < stride_p:
+        c = floor_align(stride(c, float(rng.uniform(*stride_k))))
     return c
 
 

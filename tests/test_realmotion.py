@@ -114,14 +114,46 @@ def test_crouch_flexes_hips_bends_knees_keeps_the_standing_foot(library):
     assert err.max() < 1e-3
 
 
+def test_stride_scales_the_swing_and_the_path_keeps_the_standing_foot(library):
+    """Analytic: the hips' and knees' deviations from their clip-mean rotation scale by k (k = 1 is
+    the identity), the ankles keep theirs; the path and the thighs' forward swing in the pelvis
+    frame shrink with k; where one foot clearly stands, its per-frame step is the original one."""
+    from imuhoi_jax.synth_motion import R_to_aa
+
+    c = library[0]  # 002_01, a walk
+    np.testing.assert_allclose(realmotion.stride(c, 1.0).root, c.root, atol=1e-9)
+    with pytest.raises(ValueError, match="stride: k 0.3"):
+        realmotion.stride(c, 0.3)
+    k = 0.7
+    s = realmotion.stride(c, k)
+    assert s.name == c.name + "~s0.70"
+    np.testing.assert_allclose(s.pose[:, [0, 7, 8]], c.pose[:, [0, 7, 8]])
+    for jt in (1, 2, 4, 5):
+        U, _, Vt = np.linalg.svd(c.pose[:, jt].mean(0))
+        M = U @ Vt
+        np.testing.assert_allclose(R_to_aa(M.T @ s.pose[:, jt]), k * R_to_aa(M.T @ c.pose[:, jt]), atol=1e-9)
+    g, j = c.joints()
+    gs, js = s.joints()
+    hops = lambda r: np.linalg.norm(np.diff(r[::15, [0, 2]], axis=0), axis=-1).sum()
+    assert abs(hops(s.root) / hops(c.root) - k) < 0.08
+    swing = lambda jj, gg: np.std((np.swapaxes(gg[:, 0], -1, -2) @ (jj[:, 4] - jj[:, 1])[..., None])[:, 2, 0])
+    assert abs(swing(js, gs) / swing(j, g) - k) < 0.05
+    stand = np.abs(j[:, 10, 1] - j[:, 11, 1]) > 0.04
+    low = np.where(j[:, 10, 1] < j[:, 11, 1], 10, 11)
+    t = np.flatnonzero(stand[2:-2] & stand[:-4] & stand[4:]) + 2
+    assert len(t) > 10
+    step = lambda jj: (jj[t, low[t]] - jj[t - 1, low[t]])[:, [0, 2]]
+    assert np.abs(step(js) - step(j)).max() < 1e-3  # m per frame
+
+
 def test_motion_augment_options(library):
     rng = lambda: np.random.default_rng(11)
     a = realmotion.augment(library[0], rng())
-    b = realmotion.augment(library[0], rng(), reverse_p=0.0, crouch_p=0.0)  # the draws are skipped
+    b = realmotion.augment(library[0], rng(), reverse_p=0.0, crouch_p=0.0, stride_p=0.0)  # the draws are skipped
     np.testing.assert_array_equal(a.root, b.root)
-    names = {realmotion.augment(library[0], np.random.default_rng(s), reverse_p=0.5, crouch_p=0.5).name
+    names = {realmotion.augment(library[0], np.random.default_rng(s), reverse_p=0.5, crouch_p=0.5, stride_p=0.5).name
              for s in range(12)}
-    assert any("~r" in n for n in names) and any("~c" in n for n in names)
+    assert any("~r" in n for n in names) and any("~c" in n for n in names) and any("~s" in n for n in names)
     with pytest.raises(ValueError, match=r"motion_augment: unknown keys \['crouchp'\]"):
         realmotion.real_motion_fn("train", True, motion_augment={"crouchp": 1.0})
 

@@ -1,0 +1,52 @@
+"""How long the walks of a real-motion library step, per split and style (the figures behind the
+``stride`` augmentation, docs/real-motion.md):
+
+    .venv/bin/python experiments/library_strides.py --library experiments/motion/bandai --style elderly
+
+For the clips whose name contains ``walk`` (turns left out): the stride, the 95th percentile of
+the horizontal distance between the feet, and the speed, the root's horizontal path on 0.5 s hops
+over the clip's duration, both in leg lengths (thigh + shank) of the clip's body; means over
+clips, split by whether the name contains ``--style``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def walk_stats(c) -> tuple[float, float]:
+    """-> (stride, speed) of one clip, in leg lengths and leg lengths / s."""
+    _, j = c.joints()
+    leg = float(np.linalg.norm(c.offsets[[4, 7]], axis=-1).sum())
+    spread = np.linalg.norm((j[:, 10] - j[:, 11])[:, [0, 2]], axis=-1)
+    path = np.linalg.norm(np.diff(c.root[:: int(round(c.fps / 2)), [0, 2]], axis=0), axis=-1).sum()
+    return float(np.percentile(spread, 95)) / leg, float(path) / (c.n_frames / c.fps) / leg
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--library", default=None, help="a library folder (default: the shipped CMU library)")
+    ap.add_argument("--style", default="elderly", help="clips whose name contains this are reported apart")
+    a = ap.parse_args(argv)
+    from imuhoi_jax import realmotion
+
+    for split in ("train", "val", "test"):
+        clips = realmotion.load_libraries([a.library] if a.library else None, split)
+        walks = [c for c in clips if "walk" in c.name and "turn" not in c.name]
+        for label, group in ((a.style, [c for c in walks if a.style in c.name]),
+                             (f"not {a.style}", [c for c in walks if a.style not in c.name])):
+            if group:
+                s = np.array([walk_stats(c) for c in group])
+                print(f"{split:5s} {label:14s} {len(group):3d} walks: stride {s[:, 0].mean():.3f} leg lengths, "
+                      f"speed {s[:, 1].mean():.3f} leg lengths/s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
