@@ -236,22 +236,25 @@ def _left_stands(j, fps: float, plant_s: float):
     return np.convolve(np.pad(left, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
 
 
-def stride(c: Clip, k: float, plant_s: float = 0.1) -> Clip:
+def stride(c: Clip, k: float, plant_s: float = 0.1, knee_k: float | None = None) -> Clip:
     """Shorter (``k`` < 1) or longer steps at the same cadence: each hip's and knee's local
-    rotation keeps its clip mean M and has its deviation from it scaled, M exp(k log(Mᵀ R)); the
-    ankles keep their local rotation. The root's horizontal velocity loses the change the edit
+    rotation keeps its clip mean M and has its deviation from it scaled, M exp(k log(Mᵀ R)) (the
+    knees by ``knee_k`` when given: a knee that swings more than the hip above it); the ankles keep
+    their local rotation. The root's horizontal velocity loses the change the edit
     gives the standing foot's velocity (left / right blended as in `crouch`), so the standing foot
     stays planted and the path shrinks or grows with the steps; its height follows the standing
-    foot frame by frame. ``k`` in [0.5, 1.5]."""
+    foot frame by frame. ``k``, ``knee_k`` in [0.5, 1.5]."""
     from .synth_motion import R_to_aa, aa_to_R
 
-    if not 0.5 <= k <= 1.5:
-        raise ValueError(f"stride: k {k} outside [0.5, 1.5]")
+    knee_k = k if knee_k is None else knee_k
+    for name, v in (("k", k), ("knee_k", knee_k)):
+        if not 0.5 <= v <= 1.5:
+            raise ValueError(f"stride: {name} {v} outside [0.5, 1.5]")
     pose = c.pose.copy()
-    for jt in (1, 2, 4, 5):  # hips, knees
+    for jt, f in ((1, k), (2, k), (4, knee_k), (5, knee_k)):  # hips, knees
         U, _, Vt = np.linalg.svd(c.pose[:, jt].mean(0))
         M = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt  # the chordal mean rotation
-        pose[:, jt] = M @ aa_to_R(k * R_to_aa(M.T @ c.pose[:, jt]))
+        pose[:, jt] = M @ aa_to_R(f * R_to_aa(M.T @ c.pose[:, jt]))
     _, j = c.joints()
     _, j2 = c.replace(pose=pose).joints()
     left = _left_stands(j, c.fps, plant_s)[:, None]
@@ -260,17 +263,19 @@ def stride(c: Clip, k: float, plant_s: float = 0.1) -> Clip:
     root = c.root.copy()
     root[:, [0, 2]] -= np.cumsum(left * dd[:, 0] + (1.0 - left) * dd[:, 1], 0)[:, [0, 2]]
     root[:, 1] -= (left * d[:, 0] + (1.0 - left) * d[:, 1])[:, 1]
-    return c.replace(pose=pose, root=root, name=c.name + f"~s{k:.2f}")
+    tag = f"~s{k:.2f}" if knee_k == k else f"~s{k:.2f}/{knee_k:.2f}"
+    return c.replace(pose=pose, root=root, name=c.name + tag)
 
 
 def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool = True,
             redraw: bool = True, reverse_p: float = 0.0, crouch_p: float = 0.0, crouch_deg=(0.0, 15.0),
-            stride_p: float = 0.0, stride_k=(0.6, 1.05)) -> Clip:
+            stride_p: float = 0.0, stride_k=(0.6, 1.05), stride_knee_rel=None) -> Clip:
     """Random mirror, time warp (log-uniform in ``warp``), heading and body; with ``reverse_p``,
     ``crouch_p`` and ``stride_p`` > 0 also `reverse`, `crouch` (uniform in ``crouch_deg``) and
-    `stride` (uniform in ``stride_k``). Deterministic in rng; the draws of the last three come
-    after the others, each only when its probability is > 0, so without them a seed gives the clip
-    it gave before they existed."""
+    `stride` (uniform in ``stride_k``; with ``stride_knee_rel`` the knees' factor is k times a
+    draw uniform in it, clipped to [0.5, 1.5]). Deterministic in rng; the draws of the last three
+    come after the others, each only when its probability is > 0, so without them a seed gives the
+    clip it gave before they existed."""
     if rng.random() < mirror_p:
         c = mirror(c)
     if warp is not None:
@@ -284,7 +289,9 @@ def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool
     if crouch_p > 0 and rng.random() < crouch_p:
         c = floor_align(crouch(c, float(rng.uniform(*crouch_deg))))
     if stride_p > 0 and rng.random() < stride_p:
-        c = floor_align(stride(c, float(rng.uniform(*stride_k))))
+        k = float(rng.uniform(*stride_k))
+        knee_k = None if stride_knee_rel is None else float(np.clip(k * rng.uniform(*stride_knee_rel), 0.5, 1.5))
+        c = floor_align(stride(c, k, knee_k=knee_k))
     return c
 
 

@@ -144,6 +144,15 @@ def test_stride_scales_the_swing_and_the_path_keeps_the_standing_foot(library):
     assert len(t) > 10
     step = lambda jj: (jj[t, low[t]] - jj[t - 1, low[t]])[:, [0, 2]]
     assert np.abs(step(js) - step(j)).max() < 1e-3  # m per frame
+    # the knees on their own factor
+    with pytest.raises(ValueError, match="stride: knee_k 2.0"):
+        realmotion.stride(c, 0.7, knee_k=2.0)
+    s2 = realmotion.stride(c, k, knee_k=0.9)
+    assert s2.name == c.name + "~s0.70/0.90"
+    for jt, f in ((1, k), (4, 0.9)):
+        U, _, Vt = np.linalg.svd(c.pose[:, jt].mean(0))
+        M = U @ Vt
+        np.testing.assert_allclose(R_to_aa(M.T @ s2.pose[:, jt]), f * R_to_aa(M.T @ c.pose[:, jt]), atol=1e-9)
 
 
 def test_motion_augment_options(library):
@@ -151,9 +160,9 @@ def test_motion_augment_options(library):
     a = realmotion.augment(library[0], rng())
     b = realmotion.augment(library[0], rng(), reverse_p=0.0, crouch_p=0.0, stride_p=0.0)  # the draws are skipped
     np.testing.assert_array_equal(a.root, b.root)
-    names = {realmotion.augment(library[0], np.random.default_rng(s), reverse_p=0.5, crouch_p=0.5, stride_p=0.5).name
-             for s in range(12)}
-    assert any("~r" in n for n in names) and any("~c" in n for n in names) and any("~s" in n for n in names)
+    names = {realmotion.augment(library[0], np.random.default_rng(s), reverse_p=0.5, crouch_p=0.5, stride_p=0.5,
+                                stride_knee_rel=(1.1, 1.3)).name for s in range(12)}
+    assert any("~r" in n for n in names) and any("~c" in n for n in names) and any("~s" in n and "/" in n for n in names)
     with pytest.raises(ValueError, match=r"motion_augment: unknown keys \['crouchp'\]"):
         realmotion.real_motion_fn("train", True, motion_augment={"crouchp": 1.0})
 
