@@ -12,8 +12,9 @@ The stance branch is also taken apart: ``stance_true_legs`` (true joints, the pr
 foot), ``stance_true_foot`` (predicted joints, the true stance foot), ``stance_oracle`` (both
 true: what the stance rule itself loses on rolling, sliding feet), with ``stride_ratio`` (95th
 percentile foot spread), ``stance_oracle_copy_rule`` / ``stride_ratio_copy_rule`` (the true pose
-with the feet and hands copying their parent's rotation, as the model's poser does) and the
-thighs' ``thigh_err_deg`` / ``thigh_swing_ratio``.
+with the feet and hands copying their parent's rotation, as the model's poser does),
+``stance_ankle`` / ``stance_oracle_ankle`` (the ankles as the stance point, predicted / true) and
+the thighs' ``thigh_err_deg`` / ``thigh_swing_ratio`` / ``thigh_pitch_bias_deg``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diagnose_fusion import pad_to_bucket  # noqa: E402
+from library_strides import pitch_deg  # noqa: E402
 
 FOOT = (10, 11)
 ANKLE = (7, 8)
@@ -46,15 +48,18 @@ def stride(jr):
 
 def thigh_errors(jr, jr_true, R0):
     """The predicted thighs (hip -> knee) against the true ones, both legs, in the pelvis-IMU frame:
-    mean angle (deg) and the swing ratio, std over time of the forward (z) component predicted over
-    true. jr, jr_true (T, 24, 3); R0 (T, 3, 3)."""
-    err, swing = [], []
+    mean angle (deg), the swing ratio (std over time of the forward (z) component, predicted over
+    true) and the pitch bias (mean forward pitch predicted minus true, deg; + more flexed).
+    jr, jr_true (T, 24, 3); R0 (T, 3, 3)."""
+    err, swing, bias = [], [], []
     for hip, knee in ((1, 4), (2, 5)):
         u = [np.einsum("tji,tj->ti", R0, j[:, knee] - j[:, hip]) for j in (jr, jr_true)]
         u = [v / np.linalg.norm(v, axis=-1, keepdims=True) for v in u]
         err.append(np.degrees(np.arccos(np.clip((u[0] * u[1]).sum(-1), -1, 1))).mean())
         swing.append(np.std(u[0][:, 2]) / np.std(u[1][:, 2]))
-    return {"thigh_err_deg": float(np.mean(err)), "thigh_swing_ratio": float(np.mean(swing))}
+        bias.append(np.mean(pitch_deg(R0, jr[:, knee] - jr[:, hip]) - pitch_deg(R0, jr_true[:, knee] - jr_true[:, hip])))
+    return {"thigh_err_deg": float(np.mean(err)), "thigh_swing_ratio": float(np.mean(swing)),
+            "thigh_pitch_bias_deg": float(np.mean(bias))}
 
 
 def stance_velocity(jr, left, fps, joints=FOOT):

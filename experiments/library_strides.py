@@ -5,9 +5,9 @@
 
 For the clips whose name contains ``walk`` (turns left out): the stride, the 95th percentile of
 the horizontal distance between the feet, and the speed, the root's horizontal path on 0.5 s hops
-over the clip's duration, both in leg lengths (thigh + shank) of the clip's body; the thighs'
-mean forward pitch in the pelvis frame and their swing against the shanks' (std of the pitch
-angle, thigh over shank); means over clips and both legs, split by whether the name contains
+over the clip's duration, both in leg lengths (thigh + shank) of the clip's body; the thighs' and the
+shanks' mean forward pitch in the pelvis frame and the thighs' swing against the shanks' (std of
+the pitch angle, thigh over shank); means over clips and both legs, split by whether the name contains
 ``--style``.
 """
 
@@ -22,24 +22,25 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def pitch_deg(g, j, a, b):
-    """Forward pitch of the bone a -> b in the pelvis frame (0: straight down, + forward). -> (T,)."""
-    u = np.einsum("tji,tj->ti", g[:, 0], j[:, b] - j[:, a])
+def pitch_deg(R, v):
+    """Forward pitch of the vectors v (T, 3) in the frames R (T, 3, 3) (0: straight down along -y,
+    + towards +z). -> (T,) degrees."""
+    u = np.einsum("tji,tj->ti", R, v)
     return np.degrees(np.arctan2(u[:, 2], -u[:, 1]))
 
 
-def walk_stats(c) -> tuple[float, float, float, float]:
-    """-> (stride, speed, thigh pitch, thigh / shank swing) of one clip: leg lengths, leg lengths
-    / s, degrees, ratio."""
+def walk_stats(c) -> tuple[float, float, float, float, float]:
+    """-> (stride, speed, thigh pitch, shank pitch, thigh / shank swing) of one clip: leg lengths,
+    leg lengths / s, degrees, degrees, ratio."""
     g, j = c.joints()
     leg = float(np.linalg.norm(c.offsets[[4, 7]], axis=-1).sum())
     spread = np.linalg.norm((j[:, 10] - j[:, 11])[:, [0, 2]], axis=-1)
-    path = np.linalg.norm(np.diff(c.root[:: int(round(c.fps / 2)), [0, 2]], axis=0), axis=-1).sum()
-    thighs = [pitch_deg(g, j, hip, knee) for hip, knee in ((1, 4), (2, 5))]
-    shanks = [pitch_deg(g, j, knee, ankle) for knee, ankle in ((4, 7), (5, 8))]
+    path = np.linalg.norm(np.diff(c.root[:: round(c.fps / 2), [0, 2]], axis=0), axis=-1).sum()
+    thighs = [pitch_deg(g[:, 0], j[:, knee] - j[:, hip]) for hip, knee in ((1, 4), (2, 5))]
+    shanks = [pitch_deg(g[:, 0], j[:, ankle] - j[:, knee]) for knee, ankle in ((4, 7), (5, 8))]
     swing = np.mean([np.std(t) / np.std(s) for t, s in zip(thighs, shanks)])
     return (float(np.percentile(spread, 95)) / leg, float(path) / (c.n_frames / c.fps) / leg,
-            float(np.mean(thighs)), float(swing))
+            float(np.mean(thighs)), float(np.mean(shanks)), float(swing))
 
 
 def main(argv=None) -> int:
@@ -58,7 +59,7 @@ def main(argv=None) -> int:
                 s = np.array([walk_stats(c) for c in group])
                 print(f"{split:5s} {label:14s} {len(group):3d} walks: stride {s[:, 0].mean():.3f} leg lengths, "
                       f"speed {s[:, 1].mean():.3f} leg lengths/s, thigh pitch {s[:, 2].mean():.1f} deg, "
-                      f"thigh / shank swing {s[:, 3].mean():.3f}")
+                      f"shank pitch {s[:, 3].mean():.1f} deg, thigh / shank swing {s[:, 4].mean():.3f}")
     return 0
 
 

@@ -198,10 +198,10 @@ def reverse(c: Clip) -> Clip:
     return c.replace(pose=c.pose[::-1].copy(), root=c.root[::-1].copy(), name=c.name + "~r")
 
 
-def crouch(c: Clip, deg: float, plant_s: float = 0.1) -> Clip:
+def crouch(c: Clip, deg: float, plant_s: float = 0.1, shank_deg: float | None = None) -> Clip:
     """A more crouched gait: both thighs flexed by ``deg`` about the pelvis's lateral axis, both
-    shanks turned back by ``deg`` about it (the knees bend by 2 ``deg``), the feet keep their world
-    orientation. The root follows the standing foot, so that foot stays where it stood: the root
+    shanks turned back by ``shank_deg`` (default ``deg``) about it (the knees bend by ``deg`` +
+    ``shank_deg``), the feet keep their world orientation. The root follows the standing foot, so that foot stays where it stood: the root
     moves by minus the displacement the change gives the lower foot (left / right blended by their
     height difference, smoothed over ``plant_s``). Bone lengths are unchanged. ``deg`` in [0, 45].
     Not exact while both feet are down: the same flexion lifts a front foot and lowers a back one,
@@ -209,11 +209,13 @@ def crouch(c: Clip, deg: float, plant_s: float = 0.1) -> Clip:
     the result)."""
     from .synth_motion import rot_axis
 
-    if not 0.0 <= deg <= 45.0:
-        raise ValueError(f"crouch: deg {deg} outside [0, 45]")
+    shank_deg = deg if shank_deg is None else shank_deg
+    for name, v in (("deg", deg), ("shank_deg", shank_deg)):
+        if not 0.0 <= v <= 45.0:
+            raise ValueError(f"crouch: {name} {v} outside [0, 45]")
     g, j = c.joints()
     G0 = g[:, 0]
-    back = G0 @ rot_axis(0, np.radians(deg)) @ np.swapaxes(G0, -1, -2)  # about the pelvis's x, world
+    back = G0 @ rot_axis(0, np.radians(shank_deg)) @ np.swapaxes(G0, -1, -2)  # about the pelvis's x, world
     pose = c.pose.copy()
     for hip, knee, ankle in ((1, 4, 7), (2, 5, 8)):
         pose[:, hip] = rot_axis(0, -np.radians(deg)) @ c.pose[:, hip]  # knee forward
@@ -225,7 +227,8 @@ def crouch(c: Clip, deg: float, plant_s: float = 0.1) -> Clip:
     left = _left_stands(j, c.fps, plant_s)[:, None]
     d = j2[:, _FEET] - j[:, _FEET]
     root = c.root - (left * d[:, 0] + (1.0 - left) * d[:, 1])
-    return c.replace(pose=pose, root=root, name=c.name + f"~c{deg:.0f}")
+    tag = f"~c{deg:.0f}" if shank_deg == deg else f"~c{deg:.0f}/{shank_deg:.0f}"
+    return c.replace(pose=pose, root=root, name=c.name + tag)
 
 
 def _left_stands(j, fps: float, plant_s: float):
@@ -269,9 +272,10 @@ def stride(c: Clip, k: float, plant_s: float = 0.1, knee_k: float | None = None)
 
 def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool = True,
             redraw: bool = True, reverse_p: float = 0.0, crouch_p: float = 0.0, crouch_deg=(0.0, 15.0),
-            stride_p: float = 0.0, stride_k=(0.6, 1.05), stride_knee_rel=None) -> Clip:
+            crouch_shank_rel=None, stride_p: float = 0.0, stride_k=(0.6, 1.05), stride_knee_rel=None) -> Clip:
     """Random mirror, time warp (log-uniform in ``warp``), heading and body; with ``reverse_p``,
-    ``crouch_p`` and ``stride_p`` > 0 also `reverse`, `crouch` (uniform in ``crouch_deg``) and
+    ``crouch_p`` and ``stride_p`` > 0 also `reverse`, `crouch` (uniform in ``crouch_deg``; with
+    ``crouch_shank_rel`` the shanks turn back by deg times a draw uniform in it) and
     `stride` (uniform in ``stride_k``; with ``stride_knee_rel`` the knees' factor is k times a
     draw uniform in it, clipped to [0.5, 1.5]). Deterministic in rng; the draws of the last three
     come after the others, each only when its probability is > 0, so without them a seed gives the
@@ -287,7 +291,9 @@ def augment(c: Clip, rng, mirror_p: float = 0.5, warp=(0.8, 1.25), heading: bool
     if reverse_p > 0 and rng.random() < reverse_p:
         c = reverse(c)
     if crouch_p > 0 and rng.random() < crouch_p:
-        c = floor_align(crouch(c, float(rng.uniform(*crouch_deg))))
+        deg = float(rng.uniform(*crouch_deg))
+        shank = None if crouch_shank_rel is None else deg * float(rng.uniform(*crouch_shank_rel))
+        c = floor_align(crouch(c, deg, shank_deg=shank))
     if stride_p > 0 and rng.random() < stride_p:
         k = float(rng.uniform(*stride_k))
         knee_k = None if stride_knee_rel is None else float(np.clip(k * rng.uniform(*stride_knee_rel), 0.5, 1.5))

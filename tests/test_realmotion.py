@@ -4,6 +4,8 @@ mirror symmetry, the floor) and against the shared BVH files when they are besid
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -112,6 +114,15 @@ def test_crouch_flexes_hips_bends_knees_keeps_the_standing_foot(library):
     assert len(t) > 10
     err = np.linalg.norm(jk[t, low[t]] - j[t, low[t]], axis=-1)
     assert err.max() < 1e-3
+    # shank_deg = 0: the thighs flex, the shanks keep their world orientation (the knee bends by deg)
+    h = realmotion.crouch(c, deg, shank_deg=0.0)
+    assert h.name == c.name + "~c12/0"
+    gh, jh = h.joints()
+    np.testing.assert_allclose(gh[:, [4, 5, 7, 8, 10, 11]], g[:, [4, 5, 7, 8, 10, 11]], atol=1e-12)
+    want = rot_axis(0, np.radians(-deg)) @ (G0t @ (j[:, 4] - j[:, 1])[..., None])
+    np.testing.assert_allclose(G0t @ (jh[:, 4] - jh[:, 1])[..., None], want, atol=1e-9)
+    with pytest.raises(ValueError, match="crouch: shank_deg -1.0"):
+        realmotion.crouch(c, deg, shank_deg=-1.0)
 
 
 def test_stride_scales_the_swing_and_the_path_keeps_the_standing_foot(library):
@@ -161,8 +172,9 @@ def test_motion_augment_options(library):
     b = realmotion.augment(library[0], rng(), reverse_p=0.0, crouch_p=0.0, stride_p=0.0)  # the draws are skipped
     np.testing.assert_array_equal(a.root, b.root)
     names = {realmotion.augment(library[0], np.random.default_rng(s), reverse_p=0.5, crouch_p=0.5, stride_p=0.5,
-                                stride_knee_rel=(1.1, 1.3)).name for s in range(12)}
+                                crouch_shank_rel=(0.0, 0.5), stride_knee_rel=(1.1, 1.3)).name for s in range(12)}
     assert any("~r" in n for n in names) and any("~c" in n for n in names) and any("~s" in n and "/" in n for n in names)
+    assert any(re.search(r"~c\d+/\d+", n) for n in names)
     with pytest.raises(ValueError, match=r"motion_augment: unknown keys \['crouchp'\]"):
         realmotion.real_motion_fn("train", True, motion_augment={"crouchp": 1.0})
 
