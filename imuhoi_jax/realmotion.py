@@ -201,12 +201,12 @@ def reverse(c: Clip) -> Clip:
 def crouch(c: Clip, deg: float, plant_s: float = 0.1, shank_deg: float | None = None) -> Clip:
     """A more crouched gait: both thighs flexed by ``deg`` about the pelvis's lateral axis, both
     shanks turned back by ``shank_deg`` (default ``deg``) about it (the knees bend by ``deg`` +
-    ``shank_deg``), the feet keep their world orientation. The root follows the standing foot, so that foot stays where it stood: the root
-    moves by minus the displacement the change gives the lower foot (left / right blended by their
-    height difference, smoothed over ``plant_s``). Bone lengths are unchanged. ``deg`` in [0, 45].
-    Not exact while both feet are down: the same flexion lifts a front foot and lowers a back one,
-    so in double support the feet end a few cm off the floor or below it (`augment` floor-aligns
-    the result)."""
+    ``shank_deg``), the feet keep their world orientation. The root follows the standing foot, so
+    that foot stays where it stood: the root moves by minus the displacement the change gives the
+    lower foot (left / right blended by their height difference, smoothed over ``plant_s``). Bone
+    lengths are unchanged. ``deg``, ``shank_deg`` in [0, 45]. Not exact while both feet are down:
+    the same flexion lifts a front foot and lowers a back one, so in double support the feet end a
+    few cm off the floor or below it (`augment` floor-aligns the result)."""
     from .synth_motion import rot_axis
 
     shank_deg = deg if shank_deg is None else shank_deg
@@ -243,10 +243,10 @@ def stride(c: Clip, k: float, plant_s: float = 0.1, knee_k: float | None = None)
     """Shorter (``k`` < 1) or longer steps at the same cadence: each hip's and knee's local
     rotation keeps its clip mean M and has its deviation from it scaled, M exp(k log(Mᵀ R)) (the
     knees by ``knee_k`` when given: a knee that swings more than the hip above it); the ankles keep
-    their local rotation. The root's horizontal velocity loses the change the edit
-    gives the standing foot's velocity (left / right blended as in `crouch`), so the standing foot
-    stays planted and the path shrinks or grows with the steps; its height follows the standing
-    foot frame by frame. ``k``, ``knee_k`` in [0.5, 1.5]."""
+    their local rotation. The root's horizontal velocity loses the change the edit gives the
+    standing foot's velocity (left / right blended as in `crouch`), so the standing foot stays
+    planted and the path shrinks or grows with the steps; its height follows the standing foot
+    frame by frame. ``k``, ``knee_k`` in [0.5, 1.5]."""
     from .synth_motion import R_to_aa, aa_to_R
 
     knee_k = k if knee_k is None else knee_k
