@@ -33,6 +33,7 @@ def main(argv=None) -> int:
 
     from imuhoi_jax import dataset, inputs, model
     from imuhoi_jax.checkpoint import load_weights
+    from imuhoi_jax.metrics import precision_recall_f1
 
     params, cfg = load_weights(a.weights)
     run = jax.jit(lambda x, i: model.run(params, cfg, x, i))
@@ -52,7 +53,7 @@ def main(argv=None) -> int:
         r = [x for x in rows if x["hand"] == hand]
         tp, fp, fn = (sum(x[k] for x in r) for k in ("tp", "fp", "fn"))
         print(f"hand {hand}: {tp} true-positive, {fp} false-positive, {fn} false-negative frames; "
-              f"F1 {2 * tp / max(2 * tp + fp + fn, 1):.3f}")
+              f"F1 {float(precision_recall_f1(tp, fp, fn)[2]):.3f}")
         for x in sorted(r, key=lambda x: -(x["fp"] + x["fn"]))[: a.top]:
             print(f"  {x['name']} {x['content'][:44]:44s} {x['event']:10s} tp {x['tp']:4d} fp {x['fp']:4d} fn {x['fn']:4d}")
     return 0

@@ -29,9 +29,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diagnose_fusion import pad_to_bucket  # noqa: E402
-from library_strides import pitch_deg  # noqa: E402
 
-FOOT = (10, 11)
+from imuhoi_jax.body import FOOT_JOINTS as FOOT  # noqa: E402
+
 ANKLE = (7, 8)
 
 
@@ -42,8 +42,16 @@ def path(v_or_p, fps, hop=15, is_vel=False):
 
 
 def stride(jr):
-    """The 95th percentile of the horizontal distance between the feet: jr (T, 24, 3) -> m."""
+    """The 95th percentile of the horizontal distance between the feet: jr (T, 24, 3) joints
+    (root-relative or world) -> m."""
     return float(np.percentile(np.linalg.norm((jr[:, FOOT[0]] - jr[:, FOOT[1]])[:, [0, 2]], axis=-1), 95))
+
+
+def pitch_deg(R, v):
+    """Forward pitch of the vectors v (T, 3) in the frames R (T, 3, 3) (0: straight down along -y,
+    + towards +z). -> (T,) degrees."""
+    u = np.einsum("tji,tj->ti", R, v)
+    return np.degrees(np.arctan2(u[:, 2], -u[:, 1]))
 
 
 def thigh_errors(jr, jr_true, R0):

@@ -20,13 +20,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-
-def pitch_deg(R, v):
-    """Forward pitch of the vectors v (T, 3) in the frames R (T, 3, 3) (0: straight down along -y,
-    + towards +z). -> (T,) degrees."""
-    u = np.einsum("tji,tj->ti", R, v)
-    return np.degrees(np.arctan2(u[:, 2], -u[:, 1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from diagnose_root import path, pitch_deg, stride  # noqa: E402
 
 
 def walk_stats(c) -> tuple[float, float, float, float, float]:
@@ -34,12 +29,10 @@ def walk_stats(c) -> tuple[float, float, float, float, float]:
     leg lengths / s, degrees, degrees, ratio."""
     g, j = c.joints()
     leg = float(np.linalg.norm(c.offsets[[4, 7]], axis=-1).sum())
-    spread = np.linalg.norm((j[:, 10] - j[:, 11])[:, [0, 2]], axis=-1)
-    path = np.linalg.norm(np.diff(c.root[:: round(c.fps / 2), [0, 2]], axis=0), axis=-1).sum()
     thighs = [pitch_deg(g[:, 0], j[:, knee] - j[:, hip]) for hip, knee in ((1, 4), (2, 5))]
     shanks = [pitch_deg(g[:, 0], j[:, ankle] - j[:, knee]) for knee, ankle in ((4, 7), (5, 8))]
     swing = np.mean([np.std(t) / np.std(s) for t, s in zip(thighs, shanks)])
-    return (float(np.percentile(spread, 95)) / leg, float(path) / (c.n_frames / c.fps) / leg,
+    return (stride(j) / leg, path(c.root, c.fps, hop=round(c.fps / 2)) / (c.n_frames / c.fps) / leg,
             float(np.mean(thighs)), float(np.mean(shanks)), float(swing))
 
 

@@ -37,7 +37,6 @@ SUBJECT_SPLITS = {"002": "train", "005": "train", "003": "val", "006": "test"}
 _MIRROR = [body.JOINT_NAMES.index(n.replace("left", "#").replace("right", "left").replace("#", "right"))
            for n in body.JOINT_NAMES]
 _M = np.diag([-1.0, 1.0, 1.0])
-_FEET = (10, 11)
 FOOT_CLEARANCE = 0.02  # m, the lowest foot joint above the floor (bvh.retarget's clearance)
 
 
@@ -225,7 +224,7 @@ def crouch(c: Clip, deg: float, plant_s: float = 0.1, shank_deg: float | None = 
         pose[:, ankle] = np.swapaxes(g_shank, -1, -2) @ g[:, ankle]
     _, j2 = c.replace(pose=pose).joints()
     left = _left_stands(j, c.fps, plant_s)[:, None]
-    d = j2[:, _FEET] - j[:, _FEET]
+    d = j2[:, body.FOOT_JOINTS] - j[:, body.FOOT_JOINTS]
     root = c.root - (left * d[:, 0] + (1.0 - left) * d[:, 1])
     tag = f"~c{deg:.0f}" if shank_deg == deg else f"~c{deg:.0f}/{shank_deg:.0f}"
     return c.replace(pose=pose, root=root, name=c.name + tag)
@@ -234,7 +233,8 @@ def crouch(c: Clip, deg: float, plant_s: float = 0.1, shank_deg: float | None = 
 def _left_stands(j, fps: float, plant_s: float):
     """How much the left foot is the standing one, from the feet's height difference (1 cm
     scale), smoothed over ``plant_s``. j (T, 24, 3) world joints. -> (T,) in [0, 1]."""
-    left = 1.0 / (1.0 + np.exp(np.clip((j[:, _FEET[0], 1] - j[:, _FEET[1], 1]) / 0.01, -50, 50)))
+    lf, rf = body.FOOT_JOINTS
+    left = 1.0 / (1.0 + np.exp(np.clip((j[:, lf, 1] - j[:, rf, 1]) / 0.01, -50, 50)))
     k = max(1, round(plant_s * fps))
     return np.convolve(np.pad(left, (k // 2, k - 1 - k // 2), mode="edge"), np.ones(k) / k, mode="valid")
 
@@ -247,6 +247,7 @@ def stride(c: Clip, k: float, plant_s: float = 0.1, knee_k: float | None = None)
     standing foot's velocity (left / right blended as in `crouch`), so the standing foot stays
     planted and the path shrinks or grows with the steps; its height follows the standing foot
     frame by frame. ``k``, ``knee_k`` in [0.5, 1.5]."""
+    from .rotations_np import mean_rotation
     from .synth_motion import R_to_aa, aa_to_R
 
     knee_k = k if knee_k is None else knee_k
@@ -255,13 +256,12 @@ def stride(c: Clip, k: float, plant_s: float = 0.1, knee_k: float | None = None)
             raise ValueError(f"stride: {name} {v} outside [0.5, 1.5]")
     pose = c.pose.copy()
     for jt, f in ((1, k), (2, k), (4, knee_k), (5, knee_k)):  # hips, knees
-        U, _, Vt = np.linalg.svd(c.pose[:, jt].mean(0))
-        M = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt  # the chordal mean rotation
+        M = mean_rotation(c.pose[:, jt])
         pose[:, jt] = M @ aa_to_R(f * R_to_aa(M.T @ c.pose[:, jt]))
     _, j = c.joints()
     _, j2 = c.replace(pose=pose).joints()
     left = _left_stands(j, c.fps, plant_s)[:, None]
-    d = j2[:, _FEET] - j[:, _FEET]
+    d = j2[:, body.FOOT_JOINTS] - j[:, body.FOOT_JOINTS]
     dd = np.diff(d, axis=0, prepend=d[:1])  # how the edit changes each foot's per-frame step
     root = c.root.copy()
     root[:, [0, 2]] -= np.cumsum(left * dd[:, 0] + (1.0 - left) * dd[:, 1], 0)[:, [0, 2]]
