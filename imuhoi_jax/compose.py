@@ -41,6 +41,7 @@ from .objects import OBJECTS
 
 ONE_HAND = ("box_small", "bottle", "box_medium", "bucket", "bat", "racket", "broom")
 TWO_HAND = ("box_small", "box_medium", "bucket", "crate", "drum", "box_large")
+FOOT_LABEL_JOINTS = {"ball": body.FOOT_JOINTS, "ankle": (7, 8)}  # ComposeConfig.foot_label
 L_WRIST, R_WRIST = body.HAND_JOINTS
 
 
@@ -62,6 +63,15 @@ class ComposeConfig:
     floor_snap: float = 0.15
     regrasp_dist: float = 0.08  # a put-down object is picked up again only by a wrist this close
     arm_ik: bool = True
+    # which joint's speed labels a planted foot: "ball" the ball-of-foot joints 10 / 11 (flat
+    # stance and heel-off, as the generator labels its feet); "ankle" joints 7 / 8 (the rule the
+    # data of v2-real and v3's round 1 were made with)
+    foot_label: str = "ball"
+
+    def __post_init__(self):
+        if self.foot_label not in FOOT_LABEL_JOINTS:
+            raise ValueError(f"ComposeConfig.foot_label: expected one of {sorted(FOOT_LABEL_JOINTS)}, "
+                             f"found {self.foot_label!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -407,8 +417,7 @@ def compose(clip, rng, cfg: ComposeConfig | None = None, obj_name: str | None = 
     ref = spec.ref_point
     obj_pos = sc.c + np.einsum("tij,j->ti", sc.R, ref)
     moving = object_moving(obj_pos, sc.R, sc.fps)
-    ank = sc.J[:, [7, 8], 1]
-    foot = foot_contact_labels(sc.J, sc.fps) & (ank < np.percentile(ank, 2, axis=0) + 0.08)
+    foot = foot_contact_labels(sc.J, sc.fps, floor_margin=0.08, foot=FOOT_LABEL_JOINTS[cfg.foot_label])
     f32 = lambda x: np.ascontiguousarray(x, np.float32)
     acts = [clip.name] + sorted(set(sc.flags))
     if sc.contact.any() and "two_hand" not in sc.flags:

@@ -129,7 +129,7 @@ def test_contact_labels_from_the_heuristic(conv):
     vac = conv["loaded"]["sub16_vacuum_000"]
     assert vac.obj_moving.all()
     assert conv["loaded"]["sub3_smallbox_001"].foot_contact.all()  # the standing body
-    assert not carry.foot_contact.all()  # walking at 0.5 m/s: ankles move > 8 mm / frame
+    assert not carry.foot_contact.all()  # walking at 0.5 m/s: feet move > 8 mm / frame
 
 
 def test_contact_heuristic_unit():
@@ -158,6 +158,31 @@ def test_contact_heuristic_unit():
     slow = np.stack([0.0006 * np.arange(20), np.zeros(20), np.zeros(20)], 1)
     assert common.object_moving(slow, np.tile(np.eye(3), (20, 1, 1)), 60.0).all()
     assert not common.object_moving(slow, np.tile(np.eye(3), (20, 1, 1)), 30.0).any()
+
+
+def test_foot_contact_follows_the_ball_of_the_foot():
+    # left foot at heel-off: the ankle rises and moves forward 2 cm / frame about a planted
+    # ball-of-foot joint; right foot swinging: both its joints move 3 cm / frame
+    T, fps = 20, 30.0
+    J = np.zeros((T, 24, 3))
+    t = np.arange(T)[:, None]
+    J[:, 7] = [0.1, 0.1, 0.0] + 0.02 * t * np.array([0.0, 0.5, 1.0])
+    J[:, 10] = [0.1, 0.02, 0.15]
+    J[:, 8] = [-0.1, 0.1, 0.0] + 0.03 * t * np.array([0.0, 0.0, 1.0])
+    J[:, 11] = J[:, 8] + [0.0, -0.08, 0.15]
+    fc = common.foot_contact_labels(J, fps)
+    assert fc[:, 0].all() and not fc[:, 1].any()
+    # 60 fps: 5 mm / frame is 10 mm per 30-fps frame, above the 8 mm threshold
+    slide = J.copy()
+    slide[:, 10] += 0.005 * t * np.array([0.0, 0.0, 1.0])
+    assert not common.foot_contact_labels(slide, 60.0)[:, 0].any()
+    assert common.foot_contact_labels(slide, 30.0)[:, 0].all()
+    # floor_margin: a still foot 10 cm above its lowest frames is not on the floor
+    lift = J.copy()
+    lift[T // 2:, 10, 1] += 0.10
+    np.testing.assert_array_equal(common.foot_contact_labels(lift, fps)[:, 0], np.arange(T) != T // 2)
+    fc = common.foot_contact_labels(lift, fps, floor_margin=0.08)
+    np.testing.assert_array_equal(fc[:, 0], np.arange(T) < T // 2)
 
 
 def test_up_axis_rotations_are_proper():

@@ -250,6 +250,24 @@ def test_compose_deterministic_and_idle(library):
     assert d.min() > 0.4
 
 
+def test_foot_label_covers_heel_off(library):
+    """A walk has no flight phase: the ball-of-foot label (the default) keeps the heel-offs that
+    the ankle label calls footless (002_01: 21 against 30 % of the frames; CMU's feet also
+    slide); "ankle" is the old rule exactly."""
+    c = library[0]  # 002_01, a walk
+    ball = compose.compose(c, np.random.default_rng(1))
+    ankle = compose.compose(c, np.random.default_rng(1), ComposeConfig(foot_label="ankle"))
+    np.testing.assert_array_equal(ball["joints"], ankle["joints"])
+    footless = lambda m: float(np.mean(~m["foot_contact"].any(1)))
+    assert footless(ball) < footless(ankle) - 0.05
+    J = ankle["joints"].astype(np.float64)
+    speed = np.linalg.norm(np.diff(J[:, [7, 8]], axis=0, prepend=J[:1, [7, 8]]), axis=-1)
+    speed[0] = speed[1]
+    y = J[:, [7, 8], 1]
+    old = (speed < 0.008) & (y < np.percentile(y, 2, axis=0) + 0.08)
+    np.testing.assert_array_equal(ankle["foot_contact"], old)
+
+
 def test_compose_shares_over_the_library(library):
     """Over many compositions: all kinds of holds occur and about half the frames are contact."""
     kinds, frac = set(), []

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from ..body import FOOT_JOINTS
 from .axes import rotation_angle
 
 
@@ -26,7 +27,8 @@ class LabelConfig:
     w_dist, w_vel: confidence = w_dist (1 - d / contact_dist) + w_vel similarity (0.4, 0.6).
     confidence_min: contact when the object moves, d < contact_dist and confidence > this (0.4).
     min_segment: contact / moving runs shorter than this many frames are dropped (3).
-    foot_speed: ankle displacement per 30-fps frame below which a foot is in contact, m (0.008).
+    foot_speed: ball-of-foot joint (10 / 11) displacement per 30-fps frame below which a foot is
+        in contact, m (0.008).
     no_mesh_radius: added to contact_dist when the object mesh is missing and the distance is
         taken to the object's reference point instead (0.3 m).
     """
@@ -142,10 +144,21 @@ def contact_labels(wrists, obj_pos, obj_rot, dist, fps: float, cfg: LabelConfig 
             drop_short_segments(moving, cfg.min_segment))
 
 
-def foot_contact_labels(joints, fps: float, cfg: LabelConfig = LabelConfig()) -> np.ndarray:
-    """Foot on the ground when its ankle (joints 7 / 8) moves < foot_speed per 30-fps frame.
+def foot_contact_labels(joints, fps: float, cfg: LabelConfig = LabelConfig(), floor_margin=None,
+                        foot=FOOT_JOINTS) -> np.ndarray:
+    """Foot on the ground while its ball-of-foot joint (10 / 11, ``body.FOOT_JOINTS``) moves
+    < foot_speed per 30-fps frame: flat stance and heel-off, as the generator labels its feet and
+    as the stance-foot rule (`stage2.translation_apply`) needs, since it takes that joint's
+    velocity. (The ankle lifts and moves forward at heel-off: an ankle-speed label called a
+    fifth of walking frames footless, and the root then followed the trunk branch.)
 
-    joints: (T, 24, 3) -> (T, 2) bool [left, right] (frame 0 takes frame 1's velocity)."""
-    ank = np.asarray(joints, np.float64)[:, [7, 8]]
-    speed = np.linalg.norm(_per_frame_velocity(ank), axis=-1) * (float(fps) / 30.0)
-    return speed < cfg.foot_speed
+    joints: (T, 24, 3); floor_margin: if given, a foot also counts only while that joint is
+    within floor_margin (m) of its own 2nd-percentile height; foot: the (left, right) joints
+    whose speed decides. -> (T, 2) bool [left, right] (frame 0 takes frame 1's velocity)."""
+    foot = np.asarray(joints, np.float64)[:, list(foot)]
+    speed = np.linalg.norm(_per_frame_velocity(foot), axis=-1) * (float(fps) / 30.0)
+    planted = speed < cfg.foot_speed
+    if floor_margin is not None:
+        y = foot[..., 1]
+        planted &= y < np.percentile(y, 2, axis=0) + float(floor_margin)
+    return planted
