@@ -13,8 +13,10 @@ foot), ``stance_true_foot`` (predicted joints, the true stance foot), ``stance_o
 true: what the stance rule itself loses on rolling, sliding feet), with ``stride_ratio`` (95th
 percentile foot spread), ``stance_oracle_copy_rule`` / ``stride_ratio_copy_rule`` (the true pose
 with the feet and hands copying their parent's rotation, as the model's poser does),
-``stance_ankle`` / ``stance_oracle_ankle`` (the ankles as the stance point, predicted / true) and
-the thighs' ``thigh_err_deg`` / ``thigh_swing_ratio`` / ``thigh_pitch_bias_deg``.
+``stance_ankle`` / ``stance_oracle_ankle`` (the ankles as the stance point, predicted / true),
+the thighs' ``thigh_err_deg`` / ``thigh_swing_ratio`` / ``thigh_pitch_bias_deg``, and the share
+of frames in which no foot stands by the set's label (``footless_label``) and by the
+foot-contact branch (``footless_pred``).
 """
 
 from __future__ import annotations
@@ -126,6 +128,9 @@ def main(argv=None) -> int:
                          "trunk_vel": path(o.root_vel_trunk, cfg.fps, is_vel=True) / true,
                          "stance_vel": path(o.root_vel_stance, cfg.fps, is_vel=True) / true,
                          "foot_weight": float(np.mean(o.foot_weight)),
+                         # frames where no foot stands: by the label, by the foot-contact branch
+                         "footless_label": float(np.mean(~np.asarray(s.foot_contact, bool).any(1))),
+                         "footless_pred": float(np.mean(o.foot_contact_prob.max(-1) < 0.5)),
                          # the stance branch taken apart: predicted or true legs (J_rel), stance foot
                          # chosen by the predicted foot contact or by the true one
                          "stance_true_legs": path(stance_velocity(jr_true, left_pred, cfg.fps), cfg.fps, is_vel=True) / true,
