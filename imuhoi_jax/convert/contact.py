@@ -155,10 +155,10 @@ def foot_contact_labels(joints, fps: float, cfg: LabelConfig = LabelConfig(), fl
     joints: (T, 24, 3); floor_margin: if given, a foot also counts only while that joint is
     within floor_margin (m) of its own 2nd-percentile height; foot: the (left, right) joints
     whose speed decides. -> (T, 2) bool [left, right] (frame 0 takes frame 1's velocity)."""
-    foot = np.asarray(joints, np.float64)[:, list(foot)]
-    speed = np.linalg.norm(_per_frame_velocity(foot), axis=-1) * (float(fps) / 30.0)
+    pts = np.asarray(joints, np.float64)[:, list(foot)]
+    speed = np.linalg.norm(_per_frame_velocity(pts), axis=-1) * (float(fps) / 30.0)
     planted = speed < cfg.foot_speed
     if floor_margin is not None:
-        y = foot[..., 1]
+        y = pts[..., 1]
         planted &= y < np.percentile(y, 2, axis=0) + float(floor_margin)
     return planted
