@@ -32,9 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diagnose_fusion import pad_to_bucket  # noqa: E402
 
+from imuhoi_jax.body import ANKLE_JOINTS as ANKLE  # noqa: E402
 from imuhoi_jax.body import FOOT_JOINTS as FOOT  # noqa: E402
-
-ANKLE = (7, 8)
 
 
 def path(v_or_p, fps, hop=15, is_vel=False):

@@ -29,7 +29,8 @@ IMU_JOINTS_POS = (0, 7, 8, 15, 20, 21)  # position source when no mesh is availa
 IMU_VERTICES = (3021, 1176, 4662, 411, 1961, 5424)  # SMPL vertex ids when a body model is given
 IMU_NAMES = ("pelvis", "left_lower_leg", "right_lower_leg", "head", "left_forearm", "right_forearm")
 HAND_JOINTS = (20, 21)  # left_wrist, right_wrist: the hands for HOI
-FOOT_JOINTS = (10, 11)
+ANKLE_JOINTS = (7, 8)
+FOOT_JOINTS = (10, 11)  # ball of the foot
 BODY_JOINTS = tuple(range(22))  # joints scored by Pos Err / Ang Err
 
 # Segment lengths as fractions of body height H, from Winter, "Biomechanics and Motor Control of

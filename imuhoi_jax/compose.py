@@ -41,7 +41,7 @@ from .objects import OBJECTS
 
 ONE_HAND = ("box_small", "bottle", "box_medium", "bucket", "bat", "racket", "broom")
 TWO_HAND = ("box_small", "box_medium", "bucket", "crate", "drum", "box_large")
-FOOT_LABEL_JOINTS = {"ball": body.FOOT_JOINTS, "ankle": (7, 8)}  # ComposeConfig.foot_label
+FOOT_LABEL_JOINTS = {"ball": body.FOOT_JOINTS, "ankle": body.ANKLE_JOINTS}  # ComposeConfig.foot_label
 L_WRIST, R_WRIST = body.HAND_JOINTS
 
 
