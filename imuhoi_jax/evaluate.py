@@ -68,9 +68,11 @@ TABLE_COLUMNS = (
     ("path_ratio", "Path ratio"),
     ("contact_f1_left", "Contact F1 L"),
     ("contact_f1_right", "Contact F1 R"),
+    ("contact_wrong_hand", "Wrong hand"),
 )
 SCORE_KEYS = tuple(f"contact_{s}_{h}" for s in ("precision", "recall", "f1") for h in M.HAND_NAMES)
-RESULT_KEYS = M.MEAN_KEYS + SCORE_KEYS  # every metric name of a head's entry
+RESULT_KEYS = M.MEAN_KEYS + SCORE_KEYS + M.WRONG_HAND_KEYS  # every number of a head's entry
+# a head's entry also holds M.SPEED_BANDS_KEY: {band: {"ratio", "frames"}}, ratios null w/o root
 
 
 # ----------------------------------------------------------------------------- argument checks
@@ -314,7 +316,9 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
     ``{"n_sequences", "n_frames", "weighting", "protocols": {protocol: {head: {name: value}}},
     "per_sequence": [{"name", "n_frames", "protocols": {protocol: {head: {name: value}}}}],
     ["curves": {"protocol", "weighting", "time_s": [...], "n_running": [...] (sequences still running),
-    head: {"obj_err_cm" | "hoi_err_cm" | "trans_err_cm": [...]}}]}``; names: ``RESULT_KEYS`` (``metrics.pool``'s names).
+    head: {"obj_err_cm" | "hoi_err_cm" | "trans_err_cm": [...]}}]}``; names: ``RESULT_KEYS`` (``metrics.pool``'s names)
+    and ``speed_ratio_bands`` ({band: {"ratio", "frames"}}; every ratio null under "without_root",
+    where the predicted root is the true one).
     """
     from tqdm.auto import tqdm
 
@@ -364,11 +368,11 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
     per_seq_means = {p: {h: M.per_sequence_means([results[i][p][h] for i in range(N)]) for h in heads}
                      for p in protocols}  # fmt: skip
     res = {**M.dataset_counts([results[i][protocols[0]][heads[0]] for i in range(N)]), "weighting": weighting}
-    res["protocols"] = {p: {h: _ordered(M.pool([results[i][p][h] for i in range(N)], weighting=weighting))
+    res["protocols"] = {p: {h: _ordered(M.pool([results[i][p][h] for i in range(N)], weighting=weighting), p)
                             for h in heads} for p in protocols}  # fmt: skip
     res["per_sequence"] = [
         {"name": names[i], "n_frames": int(lengths[i]),
-         "protocols": {p: {h: _ordered({k: v[i] for k, v in per_seq_means[p][h].items()}) for h in heads}
+         "protocols": {p: {h: _ordered({k: v[i] for k, v in per_seq_means[p][h].items()}, p) for h in heads}
                        for p in protocols}}
         for i in range(N)
     ]  # fmt: skip
@@ -377,10 +381,13 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
     return to_jsonable(res)
 
 
-def _ordered(d: dict) -> dict:
-    """Metric dict in RESULT_KEYS order (then anything else)."""
+def _ordered(d: dict, protocol: str) -> dict:
+    """Metric dict in RESULT_KEYS order (then anything else). Under "without_root" the speed-band
+    ratios compare the true root with itself (1 by construction): null, the frame counts kept."""
     out = {k: d[k] for k in RESULT_KEYS if k in d}
     out.update({k: v for k, v in d.items() if k not in out})
+    if protocol == "without_root" and M.SPEED_BANDS_KEY in out:
+        out[M.SPEED_BANDS_KEY] = {b: {**v, "ratio": None} for b, v in out[M.SPEED_BANDS_KEY].items()}
     return out
 
 
@@ -414,9 +421,21 @@ def _fmt(v, digits=2):
     return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
 
 
+def format_speed_bands(rows, label: str = "Root") -> str:
+    """Markdown table of ``speed_ratio_bands`` dicts: one column per band, cells "ratio (frames)".
+    rows: [(row label, band dict or None (absent: every cell "–"))]; label: the first column's header."""
+    lines = [f"| {label} | " + " | ".join(f"{b} m/s" for b in M.SPEED_BAND_NAMES) + " |",
+             "|" + "---|" * (len(M.SPEED_BAND_NAMES) + 1)]  # fmt: skip
+    for name, bands in rows:
+        cells = ["–" if bands is None else f"{_fmt(bands[b]['ratio'])} ({bands[b]['frames']})" for b in M.SPEED_BAND_NAMES]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def format_table(res: dict, title: str | None = None) -> str:
     """Markdown table of ``evaluate``'s result: one row per protocol x head, the columns of
-    ``TABLE_COLUMNS`` (units in the headers; "–" where undefined)."""
+    ``TABLE_COLUMNS`` (units in the headers; "–" where undefined); below it the root speed ratio
+    per true-speed band of each protocol that has one (with root: the body, so any head's)."""
     head = "| Protocol | Head | " + " | ".join(h for _, h in TABLE_COLUMNS) + " |"
     sep = "|" + "---|" * (len(TABLE_COLUMNS) + 2)
     lines = []
@@ -428,6 +447,15 @@ def format_table(res: dict, title: str | None = None) -> str:
         for h, m in by_head.items():
             cells = [_fmt(m.get(k), 3 if k.startswith("contact") else 2) for k, _ in TABLE_COLUMNS]
             lines.append(f"| {PROTOCOL_LABELS.get(p, p)} | {HEAD_LABELS.get(h, h)} | " + " | ".join(cells) + " |")
+    bands = []
+    for p, by_head in res["protocols"].items():
+        b = next(iter(by_head.values())).get(M.SPEED_BANDS_KEY)  # a body metric: the same for every head
+        if b and any(v["ratio"] is not None for v in b.values()):
+            bands.append((f"predicted / true, {PROTOCOL_LABELS.get(p, p)}", b))
+    if bands:
+        lines += ["", "Root speed ratio per true-speed band: predicted over true horizontal root speed on 0.5 s hops, "
+                  "summed over the frames whose true speed lies in the band (frames in parentheses).", "",
+                  format_speed_bands(bands).rstrip("\n")]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

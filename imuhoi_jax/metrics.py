@@ -9,7 +9,9 @@ pair into a mean (NaN when count is 0); the ``*_cm`` / ``*_deg`` convenience fun
 
 ``sequence_metrics(pred, gt, mask, fps)`` gathers every pair for one sequence; ``pool(list)``
 pools them over a data set into the names of the ``imuhoi eval`` JSON; ``per_sequence_means``
-gives one mean per sequence. Contact scores are kept as counts (tp, fp, fn, tn) per hand.
+gives one mean per sequence. Contact scores are kept as counts (tp, fp, fn, tn) per hand, the
+root speed bands as per-band sums (predicted speed, true speed, frames): ``speed_ratio_bands``
+turns them into ``{band: {"ratio", "frames"}}`` (also on its own, for any root track).
 
 Variants labelled ``*_official`` reproduce the authors' public PyTorch evaluator for the paper
 (its ``evaluate_model``): they are for comparison with the paper's tables and are not the
@@ -52,8 +54,17 @@ MEAN_KEYS = (
     "ang_err_official_deg",
     "jitter_official_mm_frame2",
 )
+# (sum, count) entries pooled like MEAN_KEYS, kept apart so that the names above keep their order
+WRONG_HAND_KEYS = ("contact_wrong_hand", "contact_wrong_hand_left", "contact_wrong_hand_right")
+PAIR_KEYS = MEAN_KEYS + WRONG_HAND_KEYS
 CONTACT_KEYS = ("contact_tp", "contact_fp", "contact_fn", "contact_tn")  # each (2,) [left, right]
 HAND_NAMES = ("left", "right")
+# true horizontal root speed bands (m/s; band k = [SPEED_BANDS[k], SPEED_BANDS[k + 1])), DESIGN 13
+SPEED_BANDS = (0.3, 0.8, 1.1, 1.4, 2.0, math.inf)
+SPEED_BAND_NAMES = tuple(f"{lo:.1f}-{hi:.1f}" for lo, hi in zip(SPEED_BANDS[:-1], SPEED_BANDS[1:]))  # "2.0-inf"
+SPEED_HOP_S = 0.5  # speeds on hops of round(fps * SPEED_HOP_S) frames (15 at 30 fps)
+SPEED_KEYS = ("speed_band_pred", "speed_band_true", "speed_band_frames")  # each (len(SPEED_BAND_NAMES),)
+SPEED_BANDS_KEY = "speed_ratio_bands"  # the pooled name
 
 PRED_KEYS = ("joints", "global_rot", "root", "obj_pos", "wrists", "contact_prob")
 GT_KEYS = ("joints", "global_rot", "root", "obj_pos", "wrists", "contact")
@@ -247,6 +258,81 @@ def path_ratio(pred_root, gt_root, mask=None, hop: int = 15):
     return jnp.where(n > 0, lp / jnp.maximum(lg, 1e-9), 0.0) * n, n
 
 
+def _hop(fps) -> int:
+    """Frames per speed hop at ``fps``: round(fps * SPEED_HOP_S), at least 1."""
+    return max(1, round(float(fps) * SPEED_HOP_S))
+
+
+@functools.partial(jax.jit, static_argnames=("fps",))
+def hop_speed(root, mask=None, fps: float = 30.0):
+    """Horizontal root speed on hops of H = round(fps * SPEED_HOP_S) frames (0.5 s), m/s.
+
+    s[t] = |(r[t] - r[t - H])_xz| * fps / H (Y is up), defined for t >= H when frames t and t - H
+    are both valid: the first H frames of a sequence have no speed. root: (T, 3); mask: (T,)
+    -> (speed (T,), 0 where undefined; defined (T,) bool).
+    """
+    r = jnp.asarray(root, jnp.float32)
+    m, H, T = _mask(mask, r.shape[0]), _hop(fps), r.shape[0]
+    if T <= H:
+        return jnp.zeros((T,), jnp.float32), jnp.zeros((T,), bool)
+    d = safe_norm((r[H:] - r[:-H])[:, np.array([0, 2])]) * (float(fps) / H)
+    ok = jnp.concatenate([jnp.zeros((H,), bool), m[H:] & m[:-H]])
+    return jnp.where(ok, jnp.concatenate([jnp.zeros((H,), jnp.float32), d]), 0.0), ok
+
+
+@functools.partial(jax.jit, static_argnames=("fps",))
+def speed_bands(pred_root, gt_root, mask=None, fps: float = 30.0):
+    """Predicted and true hop speeds summed per band of the TRUE speed (issue 30; DESIGN 13).
+
+    Frame t belongs to band k when its true ``hop_speed`` lies in [SPEED_BANDS[k],
+    SPEED_BANDS[k + 1]); frames without a speed (the first H frames, hops touching an invalid
+    frame) and true speeds below SPEED_BANDS[0] belong to no band. The predicted speed is
+    measured the same way on the predicted root. pred_root, gt_root: (T, 3); mask: (T,)
+    -> (predicted speed sum (K,), true speed sum (K,) m/s, frames (K,) int32), K bands; pool by
+    adding, then ``speed_band_dict``.
+    """
+    p, g = jnp.asarray(pred_root, jnp.float32), jnp.asarray(gt_root, jnp.float32)
+    m = _mask(mask, p.shape[0])
+    sp, ok = hop_speed(p, m, fps)
+    sg, _ = hop_speed(g, m, fps)
+    lo, hi = np.asarray(SPEED_BANDS[:-1], np.float32), np.asarray(SPEED_BANDS[1:], np.float32)
+    inb = ok[:, None] & (sg[:, None] >= lo) & (sg[:, None] < hi)  # (T, K)
+    band_sum = lambda s: jnp.sum(jnp.where(inb, s[:, None], 0.0), 0)  # noqa: E731
+    return band_sum(sp), band_sum(sg), jnp.sum(inb, 0, dtype=jnp.int32)
+
+
+def speed_band_dict(pred_sum, true_sum, frames) -> dict:
+    """Per-band sums (K,) -> ``{name: {"ratio": pred_sum / true_sum (None without frames),
+    "frames": int}}`` in SPEED_BAND_NAMES order (JSON-ready)."""
+    ps, ts, n = (np.asarray(x, np.float64).reshape(-1) for x in (pred_sum, true_sum, frames))
+    return {name: {"ratio": float(ps[k] / ts[k]) if n[k] > 0 else None, "frames": int(n[k])}
+            for k, name in enumerate(SPEED_BAND_NAMES)}  # fmt: skip
+
+
+def pooled_speed_ratio_bands(pred_roots: Iterable, true_roots: Iterable, fps: float = 30.0,
+                             masks: Iterable | None = None) -> dict:
+    """``speed_ratio_bands`` pooled over sequences: per band, the predicted hop speeds summed over
+    the band's frames of every sequence over the true ones (hops never cross sequences).
+    pred_roots, true_roots: per-sequence (T_i, 3) root tracks (any root: the model's, an
+    integrated velocity, ...); masks: matching (T_i,) masks (None: all valid). -> band dict."""
+    pred_roots, true_roots = list(pred_roots), list(true_roots)
+    masks = [None] * len(pred_roots) if masks is None else list(masks)
+    if not len(pred_roots) == len(true_roots) == len(masks):
+        raise ValueError(f"pred_roots, true_roots, masks: expected one entry per sequence, found "
+                         f"{len(pred_roots)}, {len(true_roots)}, {len(masks)}")  # fmt: skip
+    sums = [jax.device_get(speed_bands(p, g, m, float(fps))) for p, g, m in zip(pred_roots, true_roots, masks)]
+    return speed_band_dict(*(np.sum([np.asarray(s[j], np.float64) for s in sums], 0) for j in range(3)))
+
+
+def speed_ratio_bands(pred_root, true_root, fps: float = 30.0, mask=None) -> dict:
+    """Root speed ratio per band of the true horizontal speed, one sequence (DESIGN 13).
+
+    pred_root, true_root: (T, 3) world, m (Y up); mask: (T,) or None. -> ``{"0.3-0.8": {"ratio":
+    sum of predicted / sum of true hop speeds over the band's frames, or None, "frames": int},
+    ..., "2.0-inf": {...}}`` (``speed_bands``, ``speed_band_dict``)."""
+    return pooled_speed_ratio_bands([pred_root], [true_root], fps, None if mask is None else [mask])
+
+
 # --------------------------------------------------------------------------------------------
 # object and interaction
 
@@ -307,6 +393,23 @@ def contact_counts(contact_prob, contact, mask=None, threshold: float = CONTACT_
     g = _as_bool(contact)
     cnt = lambda x: jnp.sum(m & x, 0, dtype=jnp.int32)  # noqa: E731
     return cnt(p & g), cnt(p & ~g), cnt(~p & g), cnt(~p & ~g)
+
+
+@jax.jit
+def contact_wrong_hand(contact_prob, contact, mask=None, threshold: float = CONTACT_THRESHOLD):
+    """Ground-truth contact frames that the prediction gives to the other hand only, per hand.
+
+    Frame t of hand s (other hand o) is wrong when c_t^s and the prediction (contact_prob >
+    threshold, as ``contact_counts``) has o in contact and s not; a frame with both hands
+    predicted is not wrong. contact_prob: (T, 2); contact: (T, 2) ground truth (bool or 0/1).
+    -> (wrong frames (2,), ground-truth contact frames (2,)) int32 [left, right] over the valid
+    frames; pool both hands by adding.
+    """
+    prob = jnp.asarray(contact_prob, jnp.float32)
+    p = prob > threshold
+    g = _mask(mask, prob.shape[0])[:, None] & _as_bool(contact)
+    wrong = g & p[:, ::-1] & ~p
+    return jnp.sum(wrong, 0, dtype=jnp.int32), jnp.sum(g, 0, dtype=jnp.int32)
 
 
 def precision_recall_f1(tp, fp, fn):
@@ -418,11 +521,13 @@ def sequence_metrics(pred: Mapping, gt: Mapping, mask=None, fps: float = 30.0, w
     (T, 2). gt keys: the same with ``contact`` (T, 2) bool instead of ``contact_prob``. A metric is
     computed when the keys it needs are present (``pos_err``/``jitter``: joints; ``ang_err``:
     global_rot; ``trans_err``: root; ``obj_err``: obj_pos; ``hoi_err``: obj_pos, joints or wrists
-    and gt contact; contact scores: contact_prob and contact). mask: (T,) bool or None.
-    fps: frames per second (a Python number: jitter scale and the 1-s window = round(fps*window_s)).
+    and gt contact; contact scores and ``contact_wrong_hand*``: contact_prob and contact; speed
+    bands: root). mask: (T,) bool or None. fps: frames per second (a Python number: jitter scale,
+    the 1-s window = round(fps*window_s) and the 0.5-s speed hop).
 
-    -> dict: each name of ``MEAN_KEYS`` that could be computed -> (sum, count) in its unit,
-    ``contact_tp/fp/fn/tn`` -> (2,) int32 counts [left, right], ``n_frames`` -> int32.
+    -> dict: each name of ``PAIR_KEYS`` that could be computed -> (sum, count) in its unit,
+    ``contact_tp/fp/fn/tn`` -> (2,) int32 counts [left, right], ``speed_band_pred/true/frames``
+    -> (K,) per-band sums (``speed_bands``), ``n_frames`` -> int32.
     """
     for d, name, keys in ((pred, "pred", PRED_KEYS), (gt, "gt", GT_KEYS)):
         unknown = sorted(set(d) - set(keys))
@@ -462,6 +567,7 @@ def sequence_metrics(pred: Mapping, gt: Mapping, mask=None, fps: float = 30.0, w
         out["trans_err_cm"] = trans_err(P["root"], G["root"], m)
         out["trans_err_1s_cm"] = trans_err_window(P["root"], G["root"], m, max(1, round(fps * window_s)))
         out["path_ratio"] = path_ratio(P["root"], G["root"], m, max(1, round(fps / 2)))
+        out.update(zip(SPEED_KEYS, speed_bands(P["root"], G["root"], m, fps)))
     if both("obj_pos"):
         out["obj_err_cm"] = obj_err(P["obj_pos"], G["obj_pos"], m)
         has_hands = all("wrists" in d or "joints" in d for d in (P, G))
@@ -477,6 +583,8 @@ def sequence_metrics(pred: Mapping, gt: Mapping, mask=None, fps: float = 30.0, w
                 )
     if "contact_prob" in P and "contact" in G:
         out.update(zip(CONTACT_KEYS, contact_counts(P["contact_prob"], G["contact"], m)))
+        w, n = contact_wrong_hand(P["contact_prob"], G["contact"], m)
+        out.update(zip(WRONG_HAND_KEYS, ((jnp.sum(w), jnp.sum(n)), (w[0], n[0]), (w[1], n[1]))))
     return out
 
 
@@ -496,7 +604,7 @@ def batch_metrics(pred: Mapping, gt: Mapping, mask, fps: float = 30.0, window_s:
 
 def _flatten(metrics) -> dict:
     """List of (possibly batched) sequence_metrics dicts -> dict of numpy arrays with one row per
-    sequence (sums/counts (N,), contact counts (N, 2))."""
+    sequence (sums/counts (N,), contact counts (N, 2), speed-band sums (N, K))."""
     if isinstance(metrics, Mapping):
         metrics = [metrics]
     metrics = list(metrics)
@@ -508,11 +616,13 @@ def _flatten(metrics) -> dict:
             raise ValueError(f"metrics[{i}]: keys {sorted(d)} differ from metrics[0]'s {sorted(keys)}")
     out = {}
     for k in keys:
-        if k in MEAN_KEYS:
+        if k in PAIR_KEYS:
             out[k] = tuple(np.concatenate([np.asarray(d[k][j], np.float64).reshape(-1) for d in metrics])
                            for j in (0, 1))  # fmt: skip
         elif k in CONTACT_KEYS:
             out[k] = np.concatenate([np.asarray(d[k], np.int64).reshape(-1, 2) for d in metrics])
+        elif k in SPEED_KEYS:
+            out[k] = np.concatenate([np.asarray(d[k], np.float64).reshape(-1, len(SPEED_BAND_NAMES)) for d in metrics])
         elif k == "n_frames":
             out[k] = np.concatenate([np.asarray(d[k], np.int64).reshape(-1) for d in metrics])
         else:
@@ -521,13 +631,22 @@ def _flatten(metrics) -> dict:
 
 
 def per_sequence_means(metrics) -> dict:
-    """One mean per sequence: name -> (N,) float64 (NaN where the sequence has no valid entry).
+    """One mean per sequence: name -> (N,) float64 (NaN where the sequence has no valid entry);
+    ``speed_ratio_bands`` -> a list of N band dicts (``speed_band_dict``).
 
     Contact scores per sequence follow the official rule: NaN where the ground truth of that hand
     holds a single class over the sequence (sklearn's f1 is skipped there).
     """
     flat = _flatten(metrics)
-    out = {k: masked_mean(*flat[k]) for k in MEAN_KEYS if k in flat}
+    out = _per_sequence(flat)
+    if all(k in flat for k in SPEED_KEYS):
+        out[SPEED_BANDS_KEY] = [speed_band_dict(*row) for row in zip(*(flat[k] for k in SPEED_KEYS))]
+    return out
+
+
+def _per_sequence(flat) -> dict:
+    """The (N,) means of ``per_sequence_means`` from a ``_flatten`` dict."""
+    out = {k: masked_mean(*flat[k]) for k in PAIR_KEYS if k in flat}
     if all(k in flat for k in CONTACT_KEYS):
         tp, fp, fn, tn = (flat[k] for k in CONTACT_KEYS)
         pos, n = tp + fn, tp + fp + fn + tn
@@ -553,19 +672,24 @@ def pool(metrics, weighting: str = "frame") -> dict:
     frame) of the data set weighs the same: sum of sums / sum of counts; contact precision / recall /
     F1 from the pooled counts. ``sequence``: the official protocol, the mean of the per-sequence
     means over the sequences where they are defined. Undefined results are NaN.
-    Names: ``MEAN_KEYS`` present, plus ``contact_{precision,recall,f1}_{left,right}``.
+    ``speed_ratio_bands`` is a ratio of sums over all frames of the data set under both weightings
+    (its definition sums over frames); its band dict holds None where a band has no frames.
+    Names: ``PAIR_KEYS`` present, ``contact_{precision,recall,f1}_{left,right}``, ``speed_ratio_bands``.
     """
-    if weighting == "sequence":
-        return {k: _nanmean(v) for k, v in per_sequence_means(metrics).items()}
-    if weighting != "frame":
+    if weighting not in ("frame", "sequence"):
         raise ValueError(f"weighting: expected 'frame' or 'sequence', found {weighting!r}")
     flat = _flatten(metrics)
-    out = {k: float(masked_mean(flat[k][0].sum(), flat[k][1].sum())) for k in MEAN_KEYS if k in flat}
-    if all(k in flat for k in CONTACT_KEYS):
-        tp, fp, fn = (flat[k].sum(0) for k in CONTACT_KEYS[:3])
-        for name, v in zip(("precision", "recall", "f1"), precision_recall_f1(tp, fp, fn)):
-            for h, hand in enumerate(HAND_NAMES):
-                out[f"contact_{name}_{hand}"] = float(v[h])
+    if weighting == "sequence":
+        out = {k: _nanmean(v) for k, v in _per_sequence(flat).items()}
+    else:
+        out = {k: float(masked_mean(flat[k][0].sum(), flat[k][1].sum())) for k in PAIR_KEYS if k in flat}
+        if all(k in flat for k in CONTACT_KEYS):
+            tp, fp, fn = (flat[k].sum(0) for k in CONTACT_KEYS[:3])
+            for name, v in zip(("precision", "recall", "f1"), precision_recall_f1(tp, fp, fn)):
+                for h, hand in enumerate(HAND_NAMES):
+                    out[f"contact_{name}_{hand}"] = float(v[h])
+    if all(k in flat for k in SPEED_KEYS):
+        out[SPEED_BANDS_KEY] = speed_band_dict(*(flat[k].sum(0) for k in SPEED_KEYS))
     return out
 
 

@@ -59,6 +59,12 @@ def test_result_has_every_design_key(setup):
             assert set(E.RESULT_KEYS) <= set(m)
             for k in DESIGN_KEYS:
                 assert isinstance(m[k], float) and np.isfinite(m[k]), (p, h, k, m[k])
+            assert 0.0 <= m["contact_wrong_hand"] <= 1.0  # DESIGN 13
+            bands = m["speed_ratio_bands"]
+            assert list(bands) == ["0.3-0.8", "0.8-1.1", "1.1-1.4", "1.4-2.0", "2.0-inf"]
+            assert all(set(v) == {"ratio", "frames"} and isinstance(v["frames"], int) for v in bands.values())
+            assert bands == {b: {"ratio": v["ratio"] if p == "with_root" else None, "frames": v["frames"]}
+                             for b, v in res["protocols"]["with_root"][h]["speed_ratio_bands"].items()}  # fmt: skip
     assert [s["name"] for s in res["per_sequence"]] == [s.name for s in seqs]
     assert [s["n_frames"] for s in res["per_sequence"]] == [s.n_frames for s in seqs]
     json.dumps(res, allow_nan=False)  # NaN already turned into null
@@ -90,6 +96,9 @@ def test_batched_equals_per_sequence(setup):
                 assert _close(r3["protocols"][p][h][k], r1["protocols"][p][h][k]), (p, h, k)
                 for s3, s1 in zip(r3["per_sequence"], r1["per_sequence"]):
                     assert _close(s3["protocols"][p][h][k], s1["protocols"][p][h][k]), (s3["name"], p, h, k)
+            for b, v in r3["protocols"][p][h]["speed_ratio_bands"].items():
+                assert v["frames"] == r1["protocols"][p][h]["speed_ratio_bands"][b]["frames"], (p, h, b)
+                assert _close(v["ratio"], r1["protocols"][p][h]["speed_ratio_bands"][b]["ratio"]), (p, h, b)
     for h in E.HEADS:
         for k in E.CURVE_KEYS:
             np.testing.assert_allclose(np.array(r3["curves"][h][k], float), np.array(r1["curves"][h][k], float),
@@ -131,6 +140,44 @@ def test_without_root_reruns_stage3(setup):
     assert _close(pooled["with_root"]["imu_only"]["obj_err_cm"], pooled["without_root"]["imu_only"]["obj_err_cm"])
 
 
+def test_wrong_hand_and_speed_bands_vs_numpy(setup):
+    """contact_wrong_hand and speed_ratio_bands of one padded sequence = numpy formulas on an
+    unpadded model.run. The test sequences hardly move, so the ground truth gets a horizontal
+    acceleration from rest to ~2.5 m/s (every band; the model does not read it past frame 0); the
+    (1, 150) shape of the fixture's res1 is reused."""
+    seqs, params = setup["seqs"], setup["params"]
+    seq = max(seqs, key=lambda q: q.n_frames)
+    t = np.arange(seq.n_frames) / 30.0
+    ramp = (0.5 * t**2)[:, None] * np.array([0.8, 0.0, 0.6], np.float32)  # speed = t m/s
+    seq = seq.replace(root=seq.root + ramp, joints=seq.joints + ramp[:, None], obj_pos=seq.obj_pos + ramp)
+    res = E.evaluate(params, CFG, [seq], batch_size=1, pad_multiple=150, progress=False)
+    init = inputs.init_from_ground_truth(seq)
+    o = jax.jit(model.run, static_argnums=1)(params, CFG, inputs.prepare_inputs(seq, CFG, init), init)
+    prob, gt = np.asarray(o.contact_prob), seq.contact.astype(bool)
+    pred = prob > 0.5
+    wrong = gt & pred[:, ::-1] & ~pred
+    H = 15
+    speed = lambda r: np.linalg.norm((r[H:] - r[:-H])[:, [0, 2]], axis=-1) / 0.5  # noqa: E731  frames t >= H
+    vp, vg = speed(np.asarray(o.root, np.float64)), speed(np.asarray(seq.root, np.float64))
+    edges = (0.3, 0.8, 1.1, 1.4, 2.0, np.inf)
+    for entry in (res["protocols"], res["per_sequence"][0]["protocols"]):
+        for h in E.HEADS:
+            m = entry["with_root"][h]
+            assert _close(m["contact_wrong_hand"], wrong.sum() / gt.sum())
+            assert _close(m["contact_wrong_hand_left"], wrong[:, 0].sum() / gt[:, 0].sum())
+            assert _close(m["contact_wrong_hand_right"], wrong[:, 1].sum() / gt[:, 1].sum())
+            for k, (b, v) in enumerate(m["speed_ratio_bands"].items()):
+                inb = (vg >= edges[k]) & (vg < edges[k + 1])
+                assert inb.sum() > 0 and v["frames"] == inb.sum(), (b, v)
+                assert _close(v["ratio"], vp[inb].sum() / vg[inb].sum()), (b, v)
+                assert entry["without_root"][h]["speed_ratio_bands"][b] == {"ratio": None, "frames": v["frames"]}
+            assert entry["without_root"][h]["contact_wrong_hand"] == m["contact_wrong_hand"]  # Stage I: no root
+    md = E.format_table(res)
+    assert "| Wrong hand |" in md and "| Root | 0.3-0.8 m/s | 0.8-1.1 m/s |" in md
+    band_rows = [ln for ln in md.splitlines() if ln.startswith("| predicted / true")]
+    assert len(band_rows) == 1 and band_rows[0].startswith("| predicted / true, with root |")  # w/o root: null
+
+
 def test_curves(setup):
     res, seqs = setup["res3"], setup["seqs"]
     c = res["curves"]
@@ -164,10 +211,12 @@ def test_cli_eval_weights(setup, capsys):
         assert got[k] == ref[k], k  # same weights, data and compiled shape: the same floats
     md = out.with_suffix(".md").read_text()
     assert "| Obj Err (cm) | HOI Err (cm) | Pos Err (cm) | Ang Err (deg) | Jitter (km/s³) | Trans Err (cm) |" in md
+    assert "| Contact F1 L | Contact F1 R | Wrong hand |" in md
     rows = [ln for ln in md.splitlines() if ln.startswith("| with root") or ln.startswith("| w/o root")]
     assert len(rows) == 6 and "| Obj Err (cm)" in stdout
     csv_rows = out.with_suffix(".per_sequence.csv").read_text().strip().splitlines()
     assert len(csv_rows) == 1 + 3 * 2 * 3 and csv_rows[0].startswith("name,n_frames,protocol,head,obj_err_cm")
+    assert csv_rows[0].endswith("contact_f1_right,contact_wrong_hand,contact_wrong_hand_left,contact_wrong_hand_right")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
 
 

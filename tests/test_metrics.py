@@ -226,7 +226,7 @@ def test_jit_matches_eager(seq):
     with jax.disable_jit():
         a = M.sequence_metrics(p, g, mask, fps=FPS)
     b = SEQ_JIT(pred, gt, mask)
-    assert len(a) == 9  # n_frames, trans_err(_1s), path_ratio, obj_err, contact counts
+    assert len(a) == 15  # n_frames, trans_err(_1s), path_ratio, speed bands, obj_err, contact counts, wrong hand
     for k in a:
         for x, y in zip(jax.tree_util.tree_leaves(a[k]), jax.tree_util.tree_leaves(b[k])):
             np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-4, err_msg=k)
@@ -246,7 +246,13 @@ def test_vmap_matches_per_sequence():
     a, b = M.pool(batched), M.pool(singles)
     assert a.keys() == b.keys()
     for k in a:
-        assert a[k] == pytest.approx(b[k], rel=1e-6, nan_ok=True), k
+        if k == M.SPEED_BANDS_KEY:
+            for band, v in a[k].items():
+                assert v["frames"] == b[k][band]["frames"], band
+                assert (v["ratio"] is None) == (b[k][band]["ratio"] is None), band
+                assert v["ratio"] is None or v["ratio"] == pytest.approx(b[k][band]["ratio"], rel=1e-6), band
+        else:
+            assert a[k] == pytest.approx(b[k], rel=1e-6, nan_ok=True), k
     assert M.dataset_counts(batched) == {"n_sequences": 3, "n_frames": T + 14 + 7}
 
 
@@ -367,3 +373,146 @@ def test_path_ratio_against_numpy():
     assert abs(float(s) / int(n) - 0.85) < 0.01
     s, n = M.path_ratio(g * 0.001, g * 0.001, mask, H)  # 0.1 m travelled: no ratio
     assert int(n) == 0 and float(s) == 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# root speed per true-speed band, wrong-hand contact (issue 30; DESIGN 13)
+
+RTOL_SPEED = 1e-5  # float32 hop speeds of ~1 m/s summed over <= a few hundred frames
+BANDS = ((0.3, 0.8), (0.8, 1.1), (1.1, 1.4), (1.4, 2.0), (2.0, np.inf))
+BAND_NAMES = ("0.3-0.8", "0.8-1.1", "1.1-1.4", "1.4-2.0", "2.0-inf")
+
+
+def np_speed_bands(preds, trues, masks, fps=FPS):
+    """Plain-loop reference: per band, (sum of predicted hop speeds, sum of true ones, frames)
+    over the frames t >= H (H = fps / 2) of every sequence with frames t and t - H valid."""
+    H = int(round(fps / 2))
+    acc = {b: [0.0, 0.0, 0] for b in BAND_NAMES}
+    for p, g, m in zip(preds, trues, masks):
+        for t in range(H, len(g)):
+            if not (m[t] and m[t - H]):
+                continue
+            vg = np.hypot(g[t, 0] - g[t - H, 0], g[t, 2] - g[t - H, 2]) / (H / fps)
+            vp = np.hypot(p[t, 0] - p[t - H, 0], p[t, 2] - p[t - H, 2]) / (H / fps)
+            for (lo, hi), name in zip(BANDS, BAND_NAMES):
+                if lo <= vg < hi:
+                    acc[name][0] += vp
+                    acc[name][1] += vg
+                    acc[name][2] += 1
+    return acc
+
+
+def assert_bands(got, ref):
+    assert list(got) == list(BAND_NAMES)
+    for name in BAND_NAMES:
+        ps, ts, n = ref[name]
+        assert got[name]["frames"] == n, name
+        if n == 0:
+            assert got[name]["ratio"] is None, name
+        else:
+            assert got[name]["ratio"] == pytest.approx(ps / ts, rel=RTOL_SPEED), name
+
+
+def test_speed_ratio_bands_constant_speed():
+    """1.0 m/s along a horizontal direction (with vertical bobbing, which is not speed), predicted
+    at 0.9 m/s: band [0.8, 1.1) holds every frame after the first hop, ratio 0.9; other bands empty."""
+    n = 100
+    t = np.arange(n) / FPS
+    u = np.array([0.6, 0.0, -0.8])
+    g = (np.array([0.2, 0.95, -0.1]) + 1.0 * t[:, None] * u + [0, 1, 0] * (0.03 * np.sin(7 * t))[:, None])
+    p = g[0] + 0.9 * (g - g[0])
+    p[:, 1] = g[:, 1]
+    got = M.speed_ratio_bands(p.astype(np.float32), g.astype(np.float32), FPS)
+    assert got["0.8-1.1"]["frames"] == n - 15  # frames 0-14 have no 0.5-s hop behind them
+    assert got["0.8-1.1"]["ratio"] == pytest.approx(0.9, rel=RTOL_SPEED)
+    for name in BAND_NAMES:
+        if name != "0.8-1.1":
+            assert got[name] == {"ratio": None, "frames": 0}, name
+    assert_bands(got, np_speed_bands([p], [g], [np.ones(n, bool)]))
+
+
+def test_speed_ratio_bands_accelerating_through_bands():
+    """A root accelerating from rest to 2.6 m/s crosses every band; the prediction is another
+    track (slower at first, faster later, noisy); masked tail; two sequences pooled."""
+    rng = np.random.default_rng(21)
+
+    def walk(n, a, scale):
+        t = np.arange(n) / FPS
+        g = np.stack([0.5 * a * t**2, 0.95 + 0.02 * np.sin(5 * t), 0.1 * a * t**2], 1)  # speed 1.02 a t
+        p = g * np.array([scale, 1.0, scale]) + 0.3 * g**2 / 10 + rng.normal(0, 0.004, g.shape)
+        return p.astype(np.float32), g.astype(np.float32)
+
+    (p1, g1), (p2, g2) = walk(90, 0.85, 0.8), walk(60, 1.6, 1.1)
+    m1, m2 = np.arange(90) < 81, np.ones(60, bool)
+    m2[30] = False  # an interior invalid frame: hops touching it are dropped
+    ref1 = np_speed_bands([p1], [g1], [m1])
+    assert all(ref1[b][2] > 0 for b in BAND_NAMES), ref1  # the test reaches every band
+    assert_bands(M.speed_ratio_bands(p1, g1, FPS, mask=m1), ref1)
+    ref = np_speed_bands([p1, p2], [g1, g2], [m1, m2])
+    assert_bands(M.pooled_speed_ratio_bands([p1, p2], [g1, g2], FPS, masks=[m1, m2]), ref)
+    # through sequence_metrics and pool (padded batch = the same): both weightings
+    pad = lambda x, n: np.concatenate([x, np.full((n - len(x),) + x.shape[1:], np.nan, x.dtype)])  # noqa: E731
+    seqs = [SEQ_JIT({"root": pad(p, 90)}, {"root": pad(g, 90)}, pad(m, 90).astype(bool) & (np.arange(90) < len(m)))
+            for p, g, m in ((p1, g1, m1), (p2, g2, m2))]  # fmt: skip
+    for weighting in ("frame", "sequence"):
+        assert_bands(M.pool(seqs, weighting)[M.SPEED_BANDS_KEY], ref)
+    assert_bands(M.per_sequence_means(seqs)[M.SPEED_BANDS_KEY][1], np_speed_bands([p2], [g2], [m2]))
+
+
+def test_speed_ratio_bands_short_or_still():
+    g = np.zeros((15, 3), np.float32)  # no frame has a 0.5-s hop behind it
+    assert all(v == {"ratio": None, "frames": 0} for v in M.speed_ratio_bands(g, g, FPS).values())
+    g = np.tile(np.float32([0, 0.9, 0]), (40, 1))  # standing: below 0.3 m/s, in no band
+    assert all(v["frames"] == 0 for v in M.speed_ratio_bands(g + 1.0, g, FPS).values())
+
+
+def np_wrong_hand(prob, gt, mask):
+    """Plain-loop reference: (wrong, gt contact) frames per hand."""
+    wrong, n = [0, 0], [0, 0]
+    for f in range(len(gt)):
+        for s in (0, 1):
+            if mask[f] and gt[f, s]:
+                n[s] += 1
+                wrong[s] += bool(prob[f, 1 - s] > 0.5 and not prob[f, s] > 0.5)
+    return wrong, n
+
+
+def test_contact_wrong_hand_hand_crafted():
+    gt = np.array([[1, 0], [1, 0], [0, 1], [1, 1], [0, 0]], bool)
+
+    def share(prob, gt=gt):
+        r = M.pool([SEQ_JIT({"contact_prob": np.asarray(prob, np.float32)}, {"contact": gt}, None)])
+        return r["contact_wrong_hand"], r["contact_wrong_hand_left"], r["contact_wrong_hand_right"]
+
+    assert share(gt.astype(np.float32)) == (0.0, 0.0, 0.0)  # all correct
+    one_hand = gt.copy()
+    one_hand[3] = (False, True)
+    assert share(one_hand[:, ::-1].astype(np.float32), one_hand) == (1.0, 1.0, 1.0)  # hands swapped
+    # swapped, the both-hands frame 3 is still predicted both: not wrong (left 2/3, right 1/2, pooled 3/5)
+    assert share(gt[:, ::-1].astype(np.float32)) == pytest.approx((3 / 5, 2 / 3, 1 / 2))
+    assert share(np.ones((5, 2))) == (0.0, 0.0, 0.0)  # both hands predicted: never the other hand only
+    assert share(np.zeros((5, 2))) == (0.0, 0.0, 0.0)  # missed contact is not a wrong hand
+    # frame 0 right only (wrong left), frame 1 both (fine), frame 2 left only (wrong right), frame 3
+    # left only (right wrong), frame 4 no gt contact (not counted): left 1/3, right 2/2, pooled 3/5
+    prob = [[0.1, 0.9], [0.9, 0.9], [0.6, 0.5], [0.9, 0.2], [0.0, 1.0]]
+    assert share(prob) == pytest.approx((3 / 5, 1 / 3, 1.0))
+    w, n = M.contact_wrong_hand(np.float32(prob), gt)
+    assert w.tolist() == [1, 2] and n.tolist() == [3, 2]
+
+
+def test_contact_wrong_hand_vs_python_loops():
+    rng = np.random.default_rng(22)
+    seqs, W, N = [], np.zeros(2), np.zeros(2)
+    for n in (23, 31, 12):
+        prob = rng.uniform(size=(n, 2)).astype(np.float32)
+        prob[::5, 1] = 0.5  # at the threshold: not a predicted contact
+        gt = rng.uniform(size=(n, 2)) > 0.5
+        mask = rng.uniform(size=n) > 0.2
+        seqs.append(SEQ_JIT({"contact_prob": prob}, {"contact": gt}, mask))
+        w, c = np_wrong_hand(prob, gt, mask)
+        W, N = W + w, N + c
+    r = M.pool(seqs)
+    assert r["contact_wrong_hand"] == pytest.approx(W.sum() / N.sum(), rel=1e-12)
+    assert r["contact_wrong_hand_left"] == pytest.approx(W[0] / N[0], rel=1e-12)
+    assert r["contact_wrong_hand_right"] == pytest.approx(W[1] / N[1], rel=1e-12)
+    assert 0.0 < r["contact_wrong_hand"] < 1.0
