@@ -168,8 +168,9 @@ def _merge(base: dict, change: dict) -> dict:
 
 
 def stage1_scores(params, mcfg, seqs, temperature_one: bool = False) -> dict:
-    """Stage I on full test sequences: contact P/R/F1 per hand (threshold 0.5), contact NLL and
-    ECE (10 bins) of p_L, p_R, and the object-velocity error (cm/s, frames t >= 1)."""
+    """Stage I on full test sequences: contact P/R/F1 per hand (threshold 0.5), the wrong-hand
+    share (metrics.contact_wrong_hand, both hands pooled), contact NLL and ECE (10 bins) of p_L,
+    p_R, and the object-velocity error (cm/s, frames t >= 1)."""
     p = params
     if temperature_one:
         p = dict(params, stage1=dict(params["stage1"], temperature=jnp.ones_like(params["stage1"]["temperature"])))
@@ -190,12 +191,14 @@ def stage1_scores(params, mcfg, seqs, temperature_one: bool = False) -> dict:
     pred = P > M.CONTACT_THRESHOLD
     tp, fp, fn = ((pred & Y).sum(0), (pred & ~Y).sum(0), (~pred & Y).sum(0))
     prec, rec, f1 = M.precision_recall_f1(tp, fp, fn)
+    wrong, n_contact = (np.asarray(a) for a in M.contact_wrong_hand(P, Y))
     Pc = np.clip(P, 1e-6, 1 - 1e-6)
     nll = float(np.mean(-(Y * np.log(Pc) + (~Y) * np.log(1 - Pc))))
     bins = np.minimum((P.ravel() * 10).astype(int), 9)
     ece = sum(abs(P.ravel()[bins == b].mean() - Y.ravel()[bins == b].mean()) * (bins == b).mean()
               for b in range(10) if (bins == b).any())  # fmt: skip
     return {"contact_f1_left": float(f1[0]), "contact_f1_right": float(f1[1]), "contact_f1_mean": float(np.mean(f1)),
+            "contact_wrong_hand": float(M.masked_mean(np.sum(wrong), np.sum(n_contact))),
             "contact_precision_mean": float(np.mean(prec)), "contact_recall_mean": float(np.mean(rec)),
             "contact_nll": nll, "contact_ece": float(ece), "obj_vel_err_cm_s": float(np.concatenate(verr).mean()),
             "temperature": float(np.asarray(p["stage1"]["temperature"]))}  # fmt: skip
@@ -385,6 +388,9 @@ def write_outputs(out, args, data, manifest, main_w, results, sizes, timings, ab
     md.append(md_table("Table 2: with root translation", common + " † not in the paper's Table 2: TIP*'s root is "
                        "its integrated velocity output; DIP has no translation, its root here is a parameter-free "
                        "stance-foot heuristic (docs/baselines.md).", cols2, rows))  # fmt: skip
+    md.append("## Root speed ratio per true-speed band (Table 2's rows, with root)\n\nPredicted over true horizontal "
+              "root speed on 0.5 s hops, summed over the frames whose true speed lies in the band (frames in "
+              "parentheses; docs/metrics.md).\n\n" + E.format_speed_bands([(lab, r.get(M.SPEED_BANDS_KEY)) for lab, r in rows], "Method"))  # fmt: skip
 
     cols3 = [("obj_err_cm", "Obj Err (cm)"), ("hoi_err_cm", "HOI Err (cm)")]
     heads = (("fk_only", "Our Method – FK"), ("imu_only", "Our Method – IMU Only"), ("fusion", "Our Method – Fusion"))
@@ -428,10 +434,12 @@ def write_outputs(out, args, data, manifest, main_w, results, sizes, timings, ab
 
     if ablation:
         cola = [("contact_f1_mean", "Contact F1 (mean L/R)"), ("contact_f1_left", "F1 L"), ("contact_f1_right", "F1 R"),
+                ("contact_wrong_hand", "Wrong hand"),
                 ("contact_nll", "Contact NLL"), ("contact_ece", "Contact ECE"), ("obj_vel_err_cm_s", "Obj vel err (cm/s)")]  # fmt: skip
         note = (common + " Stage I only, trained with the main run's config and seed, one switch off at a time; "
-                "contact threshold 0.5; NLL / ECE (10 bins) of p_L, p_R; obj vel err = mean ‖v̂_O - v_O‖ over frames t >= 1. "
-                "Bold = best (highest F1, lowest NLL / ECE / error).")  # fmt: skip
+                "contact threshold 0.5; wrong hand = share of true contact frames predicted for the other hand only; "
+                "NLL / ECE (10 bins) of p_L, p_R; obj vel err = mean ‖v̂_O - v_O‖ over frames t >= 1. "
+                "Bold = best (highest F1, lowest wrong hand / NLL / ECE / error).")  # fmt: skip
         md.append(md_table("Stage I ablation", note, cola, ablation))
 
     work_s = sum(v.get("train_wall_s") or v.get("eval_wall_s") or 0.0 for v in timings.values())

@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 from imuhoi_jax import evaluate as E
+from imuhoi_jax import metrics as M
 from imuhoi_jax.checkpoint import load_weights, save_weights
 from imuhoi_jax.data import load_manifest
 from imuhoi_jax.dataset import load_split
@@ -162,7 +163,8 @@ def by_content(params, cfg, seqs) -> dict:
 
 CONTENT_COLS = (("obj_err_cm", "Obj Err (cm)"), ("pos_err_cm", "Pos Err (cm)"), ("ang_err_deg", "Ang Err (deg)"),
                 ("trans_err_cm", "Trans Err (cm)"), ("trans_err_1s_cm", "Trans Err 1 s (cm)"),
-                ("path_ratio", "Path ratio"), ("contact_f1_left", "F1 L"), ("contact_f1_right", "F1 R"))
+                ("path_ratio", "Path ratio"), ("contact_f1_left", "F1 L"), ("contact_f1_right", "F1 R"),
+                ("contact_wrong_hand", "Wrong hand"))
 
 
 def content_table(rows: dict) -> str:
@@ -172,7 +174,9 @@ def content_table(rows: dict) -> str:
     for c, m in rows.items():
         cells = [("–" if m.get(k) is None else f"{m[k]:.2f}") for k, _ in CONTENT_COLS]
         lines.append(f"| {c} | {m['n_sequences']} | {m['n_frames']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    lines += ["", "Root speed ratio per true-speed band (predicted / true hop speed, frames in parentheses):", "",
+              E.format_speed_bands([(c, m.get(M.SPEED_BANDS_KEY)) for c, m in rows.items()], "Content")]
+    return "\n".join(lines)
 
 
 def comparison(name, res, other, data, real_data, real_data_b=None) -> str:
@@ -185,8 +189,9 @@ def comparison(name, res, other, data, real_data, real_data_b=None) -> str:
         sets.append(("real test B (Bandai elderly)", res["real_test_b"], load_split(real_data_b, "test")))
     sets.append(("long synthetic (60-120 s)", res["long"], load_split(data, "long")))
     lines = [f"## {name} vs {Path(other).name}", "",
-             "| Set | Protocol | Head | Weights | " + " | ".join(c for _, c in COLS) + " | Contact F1 L / R |",
-             "|" + "---|" * (5 + len(COLS))]
+             "| Set | Protocol | Head | Weights | " + " | ".join(c for _, c in COLS) + " | Contact F1 L / R | Wrong hand |",
+             "|" + "---|" * (6 + len(COLS))]
+    bands = []  # (set, weights) -> with-root speed bands
     for title, mine, seqs in sets:
         prots = tuple(mine["protocols"])
         theirs = E.evaluate(params, cfg, seqs, protocols=prots)
@@ -198,9 +203,14 @@ def comparison(name, res, other, data, real_data, real_data_b=None) -> str:
                 f1 = r["protocols"][prot]["fusion"]
                 f1s = (f"{f1['contact_f1_left']:.3f} / {f1['contact_f1_right']:.3f}"
                        if head == "fusion" and "contact_f1_left" in f1 else "")
+                wrong = f"{f1['contact_wrong_hand']:.3f}" if head == "fusion" and f1.get("contact_wrong_hand") is not None else ""
                 lines.append(f"| {title} | {prot.replace('_', ' ')} | {head} | {wname} | "
-                             + " | ".join("–" if h.get(k) is None else f"{h[k]:.2f}" for k, _ in COLS) + f" | {f1s} |")
-    return "\n".join(lines) + "\n"
+                             + " | ".join("–" if h.get(k) is None else f"{h[k]:.2f}" for k, _ in COLS) + f" | {f1s} | {wrong} |")
+                if (prot, head) == ("with_root", "fusion"):
+                    bands.append((f"{title}, {wname}", h.get(M.SPEED_BANDS_KEY)))
+    lines += ["", "Root speed ratio per true-speed band (with root; predicted / true hop speed, frames in parentheses):", "",
+              E.format_speed_bands(bands, "Set, weights")]
+    return "\n".join(lines)
 
 
 ROOT = Path(__file__).resolve().parents[1]
