@@ -17,6 +17,13 @@ with the feet and hands copying their parent's rotation, as the model's poser do
 the thighs' ``thigh_err_deg`` / ``thigh_swing_ratio`` / ``thigh_pitch_bias_deg``, and the share
 of frames in which no foot stands by the set's label (``footless_label``) and by the
 foot-contact branch (``footless_pred``).
+
+``speed_ratio_bands`` (DESIGN 13, ``metrics.pooled_speed_ratio_bands``): per root branch (``fused``
+= the model's root, ``trunk`` / ``stance`` = those velocities integrated from the initial root,
+and ``inertial`` = the model's ``phys_root_vel`` integrated the same way when its outputs have
+it) the predicted / true horizontal speed on 0.5 s hops per band of the true speed, pooled over
+the sequences, with the band's frames (the same for every branch). ``inertial_vel`` is that
+branch's path ratio beside ``trunk_vel`` and ``stance_vel``.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diagnose_fusion import pad_to_bucket  # noqa: E402
 
+from imuhoi_jax import metrics as M  # noqa: E402
 from imuhoi_jax.body import ANKLE_JOINTS as ANKLE  # noqa: E402
 from imuhoi_jax.body import FOOT_JOINTS as FOOT  # noqa: E402
 
@@ -40,6 +48,22 @@ def path(v_or_p, fps, hop=15, is_vel=False):
     p = np.cumsum(v_or_p, 0) / fps if is_vel else v_or_p
     idx = np.arange(0, len(p) - hop, hop)
     return float(np.linalg.norm((p[idx + hop] - p[idx])[:, [0, 2]], axis=-1).sum())
+
+
+def track(v, r0, fps):
+    """A root track from a velocity: r0 (3,) + the cumulative sum of v (T, 3) m/s over 1 / fps
+    (as ``path(..., is_vel=True)``). -> (T, 3) m."""
+    return np.asarray(r0, np.float64) + np.cumsum(np.asarray(v, np.float64), 0) / fps
+
+
+def branch_tracks(o, r0, fps) -> dict:
+    """The root branches of model outputs ``o`` (numpy, leading T) as tracks from r0: fused
+    (``o.root``), trunk, stance, and inertial when ``o`` has a ``phys_root_vel`` (T, 3)."""
+    out = {"fused": np.asarray(o.root, np.float64), "trunk": track(o.root_vel_trunk, r0, fps),
+           "stance": track(o.root_vel_stance, r0, fps)}  # fmt: skip
+    if getattr(o, "phys_root_vel", None) is not None:
+        out["inertial"] = track(o.phys_root_vel, r0, fps)
+    return out
 
 
 def stride(jr):
@@ -104,7 +128,7 @@ def main(argv=None) -> int:
     params, cfg = load_weights(a.weights)
     run = jax.jit(lambda x, i: model.run(params, cfg, x, i))
     for folder in a.data:
-        rows = []
+        rows, tracks, trues = [], {}, []
         for s in dataset.load_split(folder, a.split):
             if a.match not in s.activity:
                 continue
@@ -122,10 +146,16 @@ def main(argv=None) -> int:
             pose_copy = np.asarray(s.pose, np.float64).copy()
             pose_copy[:, list(stage2.COPY_JOINTS)] = np.eye(3)
             jr_copy = forward_kinematics_np(s.offsets, pose_copy, np.zeros((T, 3)))[1]
+            branches = branch_tracks(o, np.asarray(s.root)[0], cfg.fps)
+            for k, r in branches.items():
+                tracks.setdefault(k, []).append(r)
+            trues.append(np.asarray(s.root))
+            inertial = {"inertial_vel": path(o.phys_root_vel, cfg.fps, is_vel=True) / true} if "inertial" in branches else {}
             rows.append({"name": s.name, "activity": s.activity.split("+")[0], "true_m": round(true, 2),
                          "fused": path(o.root, cfg.fps) / true,
                          "trunk_vel": path(o.root_vel_trunk, cfg.fps, is_vel=True) / true,
                          "stance_vel": path(o.root_vel_stance, cfg.fps, is_vel=True) / true,
+                         **inertial,
                          "foot_weight": float(np.mean(o.foot_weight)),
                          # frames where no foot stands: by the label, by the foot-contact branch
                          "footless_label": float(np.mean(~np.asarray(s.foot_contact, bool).any(1))),
@@ -152,12 +182,16 @@ def main(argv=None) -> int:
         if a.rows:
             for r in rows:
                 print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()}))
+        bands = {k: M.pooled_speed_ratio_bands(v, trues, cfg.fps) for k, v in tracks.items()}
         print(folder, a.match or "all", f"{len(rows)} sequences, {w.sum():.1f} m true path;",
               "path over true (path-weighted):", json.dumps(summary))
+        print("  speed ratio per true-speed band, frames:", json.dumps({b: v["frames"] for b, v in bands["fused"].items()}))
+        for k, v in bands.items():
+            print(f"  {k}:", json.dumps({b: None if x["ratio"] is None else round(x["ratio"], 3) for b, x in v.items()}))
         if a.json:
             out = json.loads(Path(a.json).read_text()) if Path(a.json).exists() else {}
             out.setdefault(str(a.weights), {})[f"{folder} {a.match or 'all'}"] = {
-                "n_sequences": len(rows), "true_path_m": round(float(w.sum()), 1), **summary}
+                "n_sequences": len(rows), "true_path_m": round(float(w.sum()), 1), **summary, "speed_ratio_bands": bands}
             Path(a.json).write_text(json.dumps(out, indent=1) + "\n")
     return 0
 
