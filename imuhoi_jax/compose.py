@@ -22,6 +22,17 @@ puts one catalogue object (``imuhoi_jax.objects``) where a hand actually goes:
   back to its grasp (within ``regrasp_dist``), so an object never jumps.
 * Between holds the object rests where it was put, still; a sequence may start mid-hold (a crop
   of a longer recording) or hold nothing at all (the object at rest away from the body's path).
+* **Randomised grasps** (``cfg.grasp_random``, the share of sequences; flagged "+grasp"): what a
+  real user does. The object IMU is strapped on in a uniformly random orientation (``obj_mount``
+  in the result, the sensor frame in the object frame; ``obj_pos`` / ``obj_rot`` stay the
+  object's); each one-hand pick-up takes the object anywhere on its surface (the wrist 6-12 cm
+  from the object's centre, or 2-5 cm off the surface of a larger object, any direction:
+  ``objects.grasp_ok``), from a rest on any of its faces (boxes; cylinders and tools on either
+  end / side of their Y axis), at whatever speed the wrist has up to ``cfg.grasp_speed_max``
+  (pick-ups, put-downs and two-hand holds; not only at speed minima); a hand-over needs the
+  taking wrist at such a grasp too. Two-hand holds keep their side grasps. The extra draws come
+  from a generator seeded by one draw of ``rng``, made only when ``grasp_random > 0``: at 0 the
+  output is exactly that of the composer without the option.
 
 Labels by construction: ``contact`` per hand, ``obj_moving`` (the object's own motion), and
 ``foot_contact`` (ankle slow and near its lowest height).
@@ -67,11 +78,17 @@ class ComposeConfig:
     # stance and heel-off, as the generator labels its feet); "ankle" joints 7 / 8 (the rule the
     # data of v2-real and v3's round 1 were made with)
     foot_label: str = "ball"
+    grasp_random: float = 0.0  # share of sequences with randomised grasps (mount, grasp point, speed)
+    grasp_speed_max: float = 1.5  # m/s: the wrist at a pick-up / put-down of a randomised sequence
 
     def __post_init__(self):
         if self.foot_label not in FOOT_LABEL_JOINTS:
             raise ValueError(f"ComposeConfig.foot_label: expected one of {sorted(FOOT_LABEL_JOINTS)}, "
                              f"found {self.foot_label!r}")
+        if not 0.0 <= self.grasp_random <= 1.0:
+            raise ValueError(f"ComposeConfig.grasp_random: expected a share in [0, 1], found {self.grasp_random!r}")
+        if not self.grasp_speed_max > 0:
+            raise ValueError(f"ComposeConfig.grasp_speed_max: expected a speed > 0 m/s, found {self.grasp_speed_max!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -102,11 +119,29 @@ def _tilt_deg(R):
     return np.degrees(np.arccos(np.clip(R[..., 1, 1], -1.0, 1.0)))
 
 
-class _Scene:
-    """The body's hands over time and the object's track being written."""
+def _rest_turns(spec):
+    """Object rotations of the faces a randomised object may rest on: each turns one object axis
+    to world +Y (boxes: any of ±X, ±Y, ±Z; cylinders and tools: ±Y). -> (k, 3, 3)."""
+    axes = [(1, 0.0), (0, np.pi)]  # +Y up; -Y up (half a turn about X)
+    if len(spec.parts) == 1 and spec.parts[0].kind == "box":
+        axes += [(2, np.pi / 2), (2, -np.pi / 2), (0, np.pi / 2), (0, -np.pi / 2)]  # ±X up, ±Z up
+    return np.stack([rot_axis(ax, ang) for ax, ang in axes])
 
-    def __init__(self, clip, rng, cfg: ComposeConfig):
-        self.clip, self.rng, self.cfg = clip, rng, cfg
+
+def _rest_tilt_deg(spec, R):
+    """Angle (deg) between world +Y and the nearest object axis a face it may rest on turns up
+    (``_rest_turns``). R (..., 3, 3) -> (...)."""
+    up_axes = _rest_turns(spec)[:, 1, :]  # (k, 3): Q_k^T e_y, the object axis each turn puts up
+    return np.degrees(np.arccos(np.clip((R[..., 1, None, :] * up_axes).sum(-1).max(-1), -1.0, 1.0)))
+
+
+class _Scene:
+    """The body's hands over time and the object's track being written. ``grng``: the generator
+    of a randomised sequence's grasp draws (None: the grasps of the catalogue)."""
+
+    def __init__(self, clip, rng, cfg: ComposeConfig, grng=None):
+        self.clip, self.rng, self.cfg, self.grng = clip, rng, cfg, grng
+        self.speed_max = cfg.max_speed if grng is None else cfg.grasp_speed_max
         self.G, self.J = clip.joints()
         self.T, self.fps = clip.n_frames, clip.fps
         self.W = self.J[:, [L_WRIST, R_WRIST]]  # (T, 2, 3)
@@ -123,21 +158,23 @@ class _Scene:
         return int(round(s * self.fps))
 
     def candidates(self, hand, lo, hi, low_pref=True):
-        """Frames in [lo, hi) where the wrist(s) slow down, weighted for sampling. -> (frames, w)."""
+        """Frames in [lo, hi) where the wrist(s) move slower than ``speed_max``, weighted for
+        sampling: slow frames, low wrists and (one hand) a palm facing down first; with randomised
+        grasps any speed and palm direction weigh alike. -> (frames, w)."""
         lo, hi = max(0, lo), min(self.T, hi)
         if hi <= lo:
             return np.zeros(0, int), np.zeros(0)
         hs = [0, 1] if hand == 2 else [hand]
         sp = self.speed[lo:hi, hs].max(1)
-        ok = sp < self.cfg.max_speed
+        ok = sp < self.speed_max
         f = np.arange(lo, hi)[ok]
         if len(f) == 0:
             return f, np.zeros(0)
-        w = np.exp(-sp[ok] / 0.25)
+        w = np.exp(-sp[ok] / 0.25) if self.grng is None else np.ones(len(f))
         if low_pref:
             y = self.W[f][:, hs, 1].mean(1)
             w = w * np.exp(-np.maximum(y - 0.4, 0.0) / 0.5)
-        if hand != 2:
+        if hand != 2 and self.grng is None:
             w = w * (0.3 + np.clip(self.palm_down[f, hand], 0.0, 1.0))
         return f, w / w.sum()
 
@@ -154,13 +191,47 @@ def _one_hand_grasp(spec):
 
 
 def _rest_pose_for_grasp(sc: _Scene, spec, verts, hand, a, grasp):
-    """Object resting upright with the hand's wrist at its grasp at frame a. -> (c, R) or None."""
+    """Object resting upright with the hand's wrist at its grasp at frame a; in a randomised
+    sequence (``_rest_pose_random``) on a random face with the wrist at a random grasp.
+    -> (c, R, lowest height) or None."""
+    if sc.grng is not None:
+        return _rest_pose_random(sc, spec, verts, hand, a)
     R0 = rot_axis(1, sc.rng.uniform(-np.pi, np.pi))
     c = sc.W[a, hand] - R0 @ spec.wrist_point(grasp)
     low = _lowest(verts, R0, c)
     if low < -0.01:
         return None
     return c, R0, low
+
+
+def _rest_pose_random(sc: _Scene, spec, verts, hand, a):
+    """Object resting on a random face (``_rest_turns``, a random yaw) with the hand's wrist at a
+    random grasp (``objects.grasp_candidates``) at frame a: the first grasp that keeps the object
+    above the floor and the wrist ``GRASP_CLEARANCE[0]`` above the support (the object's lowest
+    point). -> (c, R, lowest height) or None."""
+    turns = _rest_turns(spec)
+    R0 = rot_axis(1, sc.grng.uniform(-np.pi, np.pi)) @ turns[int(sc.grng.integers(len(turns)))]
+    w = sc.W[a, hand]
+    for q in objects.grasp_candidates(spec.name, sc.grng):
+        c = w - R0 @ q
+        low = _lowest(verts, R0, c)
+        if low >= -0.01 and w[1] >= low + objects.GRASP_CLEARANCE[0]:
+            return c, R0, low
+    return None
+
+
+def _regrasp_frames(sc: _Scene, spec, verts, hand, f, c, R, grasp):
+    """Of the candidate frames f, those where ``hand``'s wrist comes back to the object resting at
+    (c, R): within ``regrasp_dist`` of its grasp's wrist point, or in a randomised sequence at any
+    grasp (``objects.grasp_ok``) above the support. -> list of frames."""
+    if len(f) == 0:
+        return []
+    Wf = sc.W[f, hand]
+    if sc.grng is None:
+        return [int(x) for x, d in zip(f, np.linalg.norm(Wf - (c + R @ spec.wrist_point(grasp)), axis=-1))
+                if d < sc.cfg.regrasp_dist]
+    ok = objects.grasp_ok(spec.name, (Wf - c) @ R) & (Wf[:, 1] >= _lowest(verts, R, c) + objects.GRASP_CLEARANCE[0])
+    return [int(x) for x in np.asarray(f)[ok]]
 
 
 def _hold_track(sc: _Scene, hand, a, b, c_a, R_a):
@@ -188,8 +259,9 @@ def _ok_hold(sc, verts, c, R):
     return bool(np.all(_lowest(verts, R, c) > -0.01))
 
 
-def _put_down_ok(sc, verts, c, R):
-    return _tilt_deg(R) <= sc.cfg.max_rest_tilt_deg and _lowest(verts, R, c) > -0.01
+def _put_down_ok(sc, spec, verts, c, R):
+    tilt = _tilt_deg(R) if sc.grng is None else _rest_tilt_deg(spec, R)
+    return tilt <= sc.cfg.max_rest_tilt_deg and _lowest(verts, R, c) > -0.01
 
 
 def _plan_one_hand(sc: _Scene, spec, verts, t0, start_held):
@@ -217,8 +289,7 @@ def _plan_one_hand(sc: _Scene, spec, verts, t0, start_held):
             a = None
             for h in sc.rng.permutation(2):
                 f, w = sc.candidates(int(h), lo, sc.T - sc.sec(0.5))
-                near = [x for x in f if np.linalg.norm(sc.W[x, h] - (c_a + R_a @ spec.wrist_point(grasp)))
-                        < cfg.regrasp_dist]
+                near = _regrasp_frames(sc, spec, verts, int(h), f, c_a, R_a, grasp)
                 if near:
                     a, hand = int(near[int(sc.rng.integers(len(near)))]), int(h)
                     break
@@ -245,8 +316,11 @@ def _plan_one_hand(sc: _Scene, spec, verts, t0, start_held):
         L = sc.sec(sc.rng.uniform(*cfg.hold_s))
         b_nom = min(sc.T, a + max(L, sc.sec(0.6)))
         c, R = _hold_track(sc, hand, a, sc.T, c_a, R_a)
-        # a hand-over where the wrists meet inside the hold
+        # a hand-over where the wrists meet inside the hold (randomised: the other wrist at a grasp)
         d = np.linalg.norm(sc.W[:, 0] - sc.W[:, 1], axis=-1)
+        if sc.grng is not None:
+            q = np.einsum("tji,tj->ti", R, sc.W[a:, 1 - hand] - c)
+            d = np.where(np.r_[np.zeros(a, bool), objects.grasp_ok(spec.name, q)], d, np.inf)
         meet = [m for m in range(a + sc.sec(0.4), min(sc.T - 2, b_nom + sc.sec(1.0))) if d[m] < cfg.transfer_dist]
         if meet and sc.rng.random() < cfg.p_transfer:
             m = int(meet[int(sc.rng.integers(len(meet)))])
@@ -260,12 +334,15 @@ def _plan_one_hand(sc: _Scene, spec, verts, t0, start_held):
                 b_nom = min(sc.T, m + max(sc.sec(sc.rng.uniform(*cfg.hold_s)), sc.sec(0.6)))
                 c, R = _hold_track(sc, hand, m, sc.T, c_a, R_a)
                 sc.flags.append("transfer")
-        # put down at a slow, nearly upright moment near b_nom (or hold to the end)
+        # put down at a slow, nearly upright moment near b_nom (or hold to the end); it rests in
+        # its pose of the last held frame, which a randomised sequence checks (else the next one)
         b = None
+        last = 1 if sc.grng is not None else 0
         if b_nom < sc.T:
             f, w = sc.candidates(hand, b_nom - sc.sec(0.5), b_nom + sc.sec(1.0), low_pref=False)
             for cand in sc.pick(f, w, k=12):
-                if cand > a + sc.sec(0.5) and _put_down_ok(sc, verts, c[cand - a], R[cand - a]) and \
+                k = cand - a - last
+                if cand > a + sc.sec(0.5) and _put_down_ok(sc, spec, verts, c[k], R[k]) and \
                         _ok_hold(sc, verts, c[: cand - a], R[: cand - a]):
                     b = cand
                     break
@@ -307,6 +384,9 @@ def _plan_two_hand(sc: _Scene, spec, verts, start_held):
     b = int(min(b0, a + sc.sec(sc.rng.uniform(*cfg.hold_s))))
     if b - a < sc.sec(cfg.hold_s[0] * 0.8):
         return False
+    ends = [f for f in (a, b) if 0 < f < sc.T]  # the pick-up and put-down frames inside the clip
+    if sc.grng is not None and ends and sc.speed[ends].max() >= sc.speed_max:
+        return False
     W = sc.W[a:b]
     R = _two_hand_frame(W)
     mid_o = 0.5 * (wl + wr)
@@ -314,7 +394,7 @@ def _plan_two_hand(sc: _Scene, spec, verts, start_held):
     # the object is upright (a yaw) when it rests before and after
     if not (_ok_hold(sc, verts, c, R) and _tilt_deg(R[0]) <= cfg.max_rest_tilt_deg):
         return False
-    if b < sc.T and not _put_down_ok(sc, verts, c[-1], R[-1]):
+    if b < sc.T and not _put_down_ok(sc, spec, verts, c[-1], R[-1]):
         return False
     sc.c[a:b], sc.R[a:b] = c, R
     sc.c[:a], sc.R[:a] = c[0], R[0]
@@ -334,6 +414,9 @@ def _place_away(sc: _Scene, spec, verts):
         if np.min(np.linalg.norm((root - p)[:, [0, 2]], axis=-1)) > spec.size_hint + 0.5:
             break
     R0 = rot_axis(1, sc.rng.uniform(-np.pi, np.pi))
+    if sc.grng is not None:
+        turns = _rest_turns(spec)
+        R0 = R0 @ turns[int(sc.grng.integers(len(turns)))]
     h = 0.0 if sc.rng.random() < 0.5 else sc.rng.uniform(0.4, 1.0)
     c = np.array([p[0], 0.0, p[2]])
     c[1] = h - _lowest(verts, R0, c)
@@ -380,11 +463,17 @@ def compose(clip, rng, cfg: ComposeConfig | None = None, obj_name: str | None = 
     """An HOI sequence on ``clip`` (a ``realmotion.Clip``). -> dict like ``synth.generate_motion``:
     pose (T, 24, 3, 3), root (T, 3), joints (T, 24, 3), global_rot, offsets (24, 3), obj_pos (T, 3)
     (the object IMU's mounting point), obj_rot (T, 3, 3), contact (T, 2), foot_contact (T, 2),
-    obj_moving (T,), object, activity (the clip and what the object does, "+"-joined), subject."""
+    obj_moving (T,), object, activity (the clip and what the object does, "+"-joined), subject;
+    a sequence with randomised grasps (``cfg.grasp_random``, "+grasp") also ``obj_mount`` (3, 3),
+    the object IMU's frame in the object frame."""
     from .convert.common import foot_contact_labels, object_moving
+    from .rotations_np import quat_to_matrix
 
     cfg = cfg or ComposeConfig()
-    sc = _Scene(clip, rng, cfg)
+    grng = np.random.default_rng(int(rng.integers(2**62))) if cfg.grasp_random > 0 else None
+    if grng is not None and not grng.random() < cfg.grasp_random:
+        grng = None
+    sc = _Scene(clip, rng, cfg, grng)
     r = rng.random()
     idle = r < cfg.p_idle
     two = (not idle) and rng.random() < cfg.p_two_hand
@@ -419,12 +508,17 @@ def compose(clip, rng, cfg: ComposeConfig | None = None, obj_name: str | None = 
     moving = object_moving(obj_pos, sc.R, sc.fps)
     foot = foot_contact_labels(sc.J, sc.fps, floor_margin=0.08, foot=FOOT_LABEL_JOINTS[cfg.foot_label])
     f32 = lambda x: np.ascontiguousarray(x, np.float32)
+    if grng is not None:
+        sc.flags.append("grasp")
     acts = [clip.name] + sorted(set(sc.flags))
     if sc.contact.any() and "two_hand" not in sc.flags:
         acts.append("hold_" + "".join(s for s, h in (("L", 0), ("R", 1)) if sc.contact[:, h].any()))
-    return {
+    out = {
         "pose": f32(sc.clip.pose), "root": f32(sc.clip.root), "joints": f32(sc.J), "global_rot": f32(sc.G),
         "offsets": f32(sc.clip.offsets), "obj_pos": f32(obj_pos), "obj_rot": f32(sc.R),
         "contact": sc.contact.copy(), "foot_contact": foot, "obj_moving": moving,
         "object": spec.name, "activity": "+".join(acts), "subject": f"cmu_{clip.subject}" if clip.subject.isdigit() else clip.subject,
     }
+    if grng is not None:
+        out["obj_mount"] = quat_to_matrix(grng.standard_normal(4))  # uniform over rotations
+    return out

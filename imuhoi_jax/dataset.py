@@ -54,7 +54,8 @@ def make_sequence(seed: int, duration_s: float, fps: float = 30.0, synth_config=
                   noise: imu.NoiseConfig | None = None, name: str = "", motion_fn=None,
                   noise_seed: int | None = None, dataset: str = DATASET_NAME) -> Sequence:
     """One synthetic sequence: motion from ``motion_fn`` (default ``synth.generate_motion``), IMUs
-    by ``imu.synthesize_imus`` (joint positions, identity mounting), then ``imu.apply_noise`` with
+    by ``imu.synthesize_imus`` (joint positions; identity mounting, except the object IMU's
+    ``obj_mount`` (3, 3) when the motion has one: a randomised grasp), then ``imu.apply_noise`` with
     ``noise`` (None or clean = exact readings) seeded by ``noise_seed`` (default: derived from
     ``seed``). The ground truth is the motion itself. -> validated ``Sequence`` with T frames,
     T = the generator's frame count (~ duration_s * fps).
@@ -66,7 +67,8 @@ def make_sequence(seed: int, duration_s: float, fps: float = 30.0, synth_config=
     if missing:
         raise ValueError(f"make_sequence: the motion function returned no {missing}")
     imus = imu.synthesize_imus(m["global_rot"], m["joints"], m["obj_pos"], m["obj_rot"], fps,
-                               vertices=m.get("vertices"), obj_ref_offset=m.get("obj_ref_offset"))
+                               vertices=m.get("vertices"), obj_mount=m.get("obj_mount"),
+                               obj_ref_offset=m.get("obj_ref_offset"))
     if noise is not None and not noise.is_clean:
         if noise_seed is None:
             noise_seed = int(np.random.SeedSequence(int(seed), spawn_key=(7,)).generate_state(1)[0])

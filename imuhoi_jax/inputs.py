@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from . import body, features, geometry
+from . import body, features, geometry, rotations_np
 
 SENSOR_NAMES = tuple(body.IMU_NAMES) + ("object",)  # the 7 sensors, index 6 = object IMU
 ORTHO_TOL = 0.1  # orientation samples further than this from a rotation are invalid
@@ -311,12 +311,31 @@ def _f32(x):
     return jnp.asarray(np.asarray(x, np.float32))
 
 
+def object_imu_mount(obj_rot, obj_imu_ori) -> np.ndarray:
+    """The object IMU's mount (sensor frame in the object frame) from a sequence's ground truth:
+    the rotation nearest (SVD) to the mean of obj_rot[t]ᵀ obj_imu_ori[t] over the frames where
+    both are rotations (finite, within ``ORTHO_TOL``); identity when none is.
+    obj_rot, obj_imu_ori: (T, 3, 3) -> (3, 3) numpy float64."""
+    R = np.asarray(obj_rot, np.float64)
+    S = np.asarray(obj_imu_ori, np.float64)
+    ok = np.ones(R.shape[0], bool)
+    for X in (R, S):
+        fin = np.isfinite(X).all((-1, -2))
+        ok &= fin & (rotations_np.orthonormality_error(np.where(fin[:, None, None], X, 0.0)) <= ORTHO_TOL)
+    if not ok.any():
+        return np.eye(3)
+    return rotations_np.mean_rotation(np.swapaxes(R[ok], -1, -2) @ S[ok])
+
+
 def init_from_ground_truth(seq, frame: int = 0, velocities: str = "zero", height: float = 1.75) -> InitState:
     """S0 from the ground truth of frame ``frame`` (training windows, evaluation).
 
-    seq: mapping / ``data.Sequence`` with ``pose``, ``root``, ``obj_pos`` and optionally
-    ``offsets`` (else ``body.default_offsets(height)``), ``joints`` (else FK of pose/root),
-    ``obj_rot`` (else the object IMU orientation ``obj_imu_ori``), ``fps``.
+    seq: mapping / ``data.Sequence`` with ``pose``, ``root``, ``obj_pos``, ``obj_imu_ori`` and
+    optionally ``offsets`` (else ``body.default_offsets(height)``), ``joints`` (else FK of
+    pose/root), ``obj_rot``, ``fps``.
+    ``obj_rot`` of S0 is in the model's object frame, the object IMU's: with ``obj_rot`` it is
+    obj_rot[frame] @ M, M (3, 3) = ``object_imu_mount(obj_rot, obj_imu_ori)`` (the mount, its
+    miscalibration included, from the whole sequence); without it, obj_imu_ori[frame].
     velocities: ``"zero"`` (default; what a calibration gives, so training and live use see the
     same kind of S0) or ``"backward"``: (x[frame] - x[frame - 1]) * fps from the ground truth
     (zero at frame 0, where no earlier frame exists; causal).
@@ -343,7 +362,11 @@ def init_from_ground_truth(seq, frame: int = 0, velocities: str = "zero", height
         joints_t, joints_prev = joints[frame], joints[max(frame - 1, 0)]
     obj_pos = _require(seq, "obj_pos")
     obj_rot = _get(seq, "obj_rot")
-    obj_rot = _require(seq, "obj_imu_ori") if obj_rot is None else np.asarray(obj_rot)
+    obj_ori = _require(seq, "obj_imu_ori")
+    if obj_rot is None:
+        obj_rot_t = obj_ori[frame]
+    else:
+        obj_rot_t = np.asarray(obj_rot)[frame] @ object_imu_mount(obj_rot, obj_ori)
     fps = float(np.asarray(_get(seq, "fps", 30.0)))
     if velocities == "backward" and frame > 0:
         joint_vel = (joints_t - joints_prev) * fps
@@ -352,7 +375,7 @@ def init_from_ground_truth(seq, frame: int = 0, velocities: str = "zero", height
         joint_vel, obj_vel = np.zeros((24, 3)), np.zeros(3)
     return InitState(
         pose=_f32(pose[frame]), root=_f32(root[frame]), offsets=_f32(offsets), joints=_f32(joints_t),
-        joint_vel=_f32(joint_vel), obj_pos=_f32(obj_pos[frame]), obj_rot=_f32(obj_rot[frame]), obj_vel=_f32(obj_vel),
+        joint_vel=_f32(joint_vel), obj_pos=_f32(obj_pos[frame]), obj_rot=_f32(obj_rot_t), obj_vel=_f32(obj_vel),
     )  # fmt: skip
 
 

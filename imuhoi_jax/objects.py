@@ -26,6 +26,10 @@ import dataclasses
 import numpy as np
 
 WRIST_STANDOFF = 0.075  # m, wrist joint to the grasped surface
+# randomised grasps (ComposeConfig / SynthConfig ``grasp_random``, ``grasp_ok``): the wrist 6-12 cm
+# from the object's centre, or where the surface is farther than that, 2-5 cm off the surface
+GRASP_DIST = (0.06, 0.12)
+GRASP_CLEARANCE = (0.02, 0.05)
 _C30 = 3**0.5 / 2
 
 
@@ -173,6 +177,49 @@ def surface_distance(name: str, points: np.ndarray) -> np.ndarray:
             e = np.stack([radial - r, np.abs(p[..., ax]) - length / 2], -1)
         d = np.minimum(d, np.linalg.norm(np.maximum(e, 0.0), axis=-1))
     return d
+
+
+def extent(name: str) -> float:
+    """Radius of the smallest centred ball holding the object (m)."""
+    r = 0.0
+    for part in _spec(name).parts:
+        if part.kind == "box":
+            far = np.linalg.norm(np.asarray(part.size) / 2)
+        else:
+            far = np.hypot(part.size[0], part.size[1] / 2)
+        r = max(r, float(np.linalg.norm(part.center) + far))
+    return r
+
+
+def grasp_ok(name: str, q) -> np.ndarray:
+    """Is an object-frame wrist position a randomised grasp? Outside the object by at least
+    ``GRASP_CLEARANCE[0]``, at least ``GRASP_DIST[0]`` from the centre, and either at most
+    ``GRASP_DIST[1]`` from the centre or (surface-limited, a large object) at most
+    ``GRASP_CLEARANCE[1]`` off the surface. q: (..., 3) -> (...,) bool."""
+    q = np.asarray(q, np.float64)
+    sd = surface_distance(name, q)
+    r = np.linalg.norm(q, axis=-1)
+    return (sd >= GRASP_CLEARANCE[0]) & (r >= GRASP_DIST[0]) & ((r <= GRASP_DIST[1]) | (sd <= GRASP_CLEARANCE[1]))
+
+
+def grasp_candidates(name: str, rng, n: int = 512) -> np.ndarray:
+    """Random wrist positions (object frame) of a grasp anywhere on the object: directions uniform
+    on the sphere, distances from the centre uniform in [GRASP_DIST[0], the object's extent +
+    GRASP_CLEARANCE[1]], kept where ``grasp_ok``. -> (k, 3), k <= n, in draw order."""
+    u = rng.standard_normal((n, 3))
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    far = max(GRASP_DIST[1], extent(name) + GRASP_CLEARANCE[1])
+    q = u * rng.uniform(GRASP_DIST[0], far, n)[:, None]
+    return q[grasp_ok(name, q)]
+
+
+def outward_normal(name: str, points, h: float = 1e-5) -> np.ndarray:
+    """Unit direction from the nearest surface point to object-frame points outside the object
+    (the gradient of ``surface_distance``, central differences). points: (..., 3) -> (..., 3)."""
+    q = np.asarray(points, np.float64)
+    e = np.eye(3) * h
+    g = np.stack([surface_distance(name, q + e[i]) - surface_distance(name, q - e[i]) for i in range(3)], -1)
+    return g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-12)
 
 
 def wireframe_edges(name: str) -> np.ndarray:

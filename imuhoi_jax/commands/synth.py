@@ -20,6 +20,10 @@ def add_arguments(p):
     p.add_argument("--train-noise", choices=("clean", "training", "default"), default="clean",
                    help="IMU noise baked into the train split (default clean: training augments on the fly)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30)")
+    p.add_argument("--grasp-random", type=float, default=0.0, metavar="SHARE",
+                   help="share of sequences with randomised grasps: the object IMU strapped on in a random "
+                   "orientation, one-hand grasps anywhere on the object (SynthConfig.grasp_random; the "
+                   "*-grasp test sets use 1; default 0)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
 
 
@@ -29,15 +33,18 @@ def main(args) -> int:
     from pathlib import Path
 
     from imuhoi_jax import dataset, imu
+    from imuhoi_jax.synth import SynthConfig
 
     def preset(name):
         return None if name == "clean" else imu.NoiseConfig.preset(name)
 
     t0 = time.perf_counter()
     try:
+        cfg = SynthConfig(grasp_random=args.grasp_random)
         m = dataset.build_dataset(args.out, args.n_train, args.n_val, args.n_test, args.n_long, args.seed,
-                                  noise=preset(args.noise), train_noise=preset(args.train_noise),
-                                  fps=args.fps, progress=True, overwrite=args.overwrite)
+                                  synth_config=cfg, noise=preset(args.noise),
+                                  train_noise=preset(args.train_noise), fps=args.fps, progress=True,
+                                  overwrite=args.overwrite)
     except (FileExistsError, ValueError) as e:
         print(f"imuhoi synth: {e}", file=sys.stderr)
         return 2

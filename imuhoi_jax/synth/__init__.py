@@ -36,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..objects import OBJECTS
+from ..rotations_np import quat_to_matrix
 from ..synth_motion import BodyDims, sample_body
 from .activities import (
     ACTS, act_carry_one_hand, act_carry_two_hand, act_hand_transfer, act_lift_overhead, act_push, act_reach,
@@ -43,6 +44,7 @@ from .activities import (
 )  # fmt: skip
 from .config import ACTIVITIES, LEG_LIMITS_SEARCH, SUPPORTS, SynthConfig, _object_fits
 from .planner import Planner
+from .shapes import randomise_grasps
 from .solve import SLIP_MAX, pelvis_height, solve, solve_legs
 from .timeline import Timeline
 
@@ -65,7 +67,8 @@ def generate_motion(seed: int, duration_s: float, fps: float = 30.0, config: Syn
     ``imuhoi_jax.objects``), ``obj_rot`` (T, 3, 3), ``contact`` (T, 2) bool [left, right],
     ``foot_contact`` (T, 2) bool, ``obj_moving`` (T,) bool; and str ``object`` (catalogue name),
     ``activity`` (the activities the window shows, "+"-joined, in order), ``subject``
-    ("synth_h1.72": the body height). T = round(duration_s * fps).
+    ("synth_h1.72": the body height); with randomised grasps (``config.grasp_random``) also
+    ``obj_mount`` (3, 3), the object IMU's frame in the object frame. T = round(duration_s * fps).
     """
     return _generate(seed, duration_s, fps, config)[0]
 
@@ -86,6 +89,13 @@ def _generate(seed, duration_s, fps=30.0, config=None):
     cands = sorted(k for k, v in OBJECTS.items() if _object_fits(activity, v))
     obj_name = str(rng.choice(cands))
     spec = OBJECTS[obj_name]
+    grng = None  # randomised grasps: a generator of their own, the plan's draws stay as they are
+    if cfg.grasp_random > 0:
+        grng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5EED, 0x6A5]))
+        if grng.random() < cfg.grasp_random:
+            spec = randomise_grasps(spec, grng)
+        else:
+            grng = None
     P = Planner(rng, cfg, fps, N, dims, spec)
     P.feasible = True
     P.place_object_initially(activity)
@@ -106,4 +116,7 @@ def _generate(seed, duration_s, fps=30.0, config=None):
     res["object"] = obj_name
     res["activity"] = "+".join(names) if names else "stand"
     res["subject"] = f"synth_h{height:.2f}"
+    if grng is not None:
+        res["activity"] += "+grasp"
+        res["obj_mount"] = quat_to_matrix(grng.standard_normal(4))  # uniform over rotations
     return res, P, out, sl

@@ -57,6 +57,14 @@ class SynthConfig:
     idle_prob: chance of a long idle stretch (standing, walking about) before a pick-up.
     preroll: the plan starts up to this long before the returned window (random crop offset).
     sway: standing sway amplitude of the pelvis (m).
+    grasp_random: share of sequences with randomised grasps (flagged "+grasp" in ``activity``): the
+      object IMU strapped on in a uniformly random orientation (``obj_mount`` (3, 3) in the
+      motion, the sensor frame in the object frame) and the one-hand grasps moved anywhere on the
+      object (``shapes.randomise_grasps``); drawn from a generator of its own, so at 0 the output
+      is exactly that of the generator without the option.
+    grasp_speed_max: m/s, the wrist speed allowed at a pick-up / put-down of a randomised
+      sequence (``ComposeConfig.grasp_speed_max``). The planner's reaches end at rest
+      (minimum-jerk), so its pick-ups stay far below it.
     """
 
     activity_weights: tuple = (0.04, 0.04, 0.12, 0.18, 0.17, 0.12, 0.11, 0.10, 0.12)
@@ -72,6 +80,8 @@ class SynthConfig:
     idle_prob: float = 0.2
     preroll: float = 3.0
     sway: float = 0.008
+    grasp_random: float = 0.0
+    grasp_speed_max: float = 1.5
 
     def __post_init__(self):
         if len(self.activity_weights) != len(ACTIVITIES):
@@ -84,6 +94,10 @@ class SynthConfig:
         lo, hi = self.height_range
         if not (1.2 <= lo <= hi <= 2.2):
             raise ValueError(f"SynthConfig.height_range: expected 1.2 <= lo <= hi <= 2.2 m, found {self.height_range}")
+        if not 0.0 <= self.grasp_random <= 1.0:
+            raise ValueError(f"SynthConfig.grasp_random: expected a share in [0, 1], found {self.grasp_random!r}")
+        if not self.grasp_speed_max > 0:
+            raise ValueError(f"SynthConfig.grasp_speed_max: expected a speed > 0 m/s, found {self.grasp_speed_max!r}")
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
