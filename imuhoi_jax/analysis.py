@@ -105,7 +105,7 @@ def _prepare(params, cfg, x, init, gt_obj_pos, root_override):
     from . import model
 
     s1 = model.run_stage1(params, cfg, x, init)
-    s2, root = model.run_stage2(params, cfg, x, init)
+    s2, root = model.run_stage2(params, cfg, x, init, s1["phys"])
     if root_override is not None:
         root = jnp.asarray(root_override, jnp.float32).reshape(root.shape)
     s3 = model.run_stage3(params, cfg, x, init, s1, s2["joints_rel"], root, head="fusion")

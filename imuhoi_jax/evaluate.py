@@ -125,7 +125,7 @@ def model_parts(params, cfg, x, init):
 
         return pipeline.eval_parts(params, cfg, x, init)
     s1 = model.run_stage1(params, cfg, x, init)
-    s2, root_pred = model.run_stage2(params, cfg, x, init)
+    s2, root_pred = model.run_stage2(params, cfg, x, init, s1["phys"])
 
     def objects(root):
         s3 = model.run_stage3(params, cfg, x, init, s1, s2["joints_rel"], root, head="fusion")

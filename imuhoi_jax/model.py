@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from . import nn, stage1, stage2, stage3
+from . import nn, physics, stage1, stage2, stage3
 from .inputs import (  # noqa: F401  (re-exported)
     Frame,
     InitState,
@@ -131,6 +131,14 @@ class ModelConfig:
     wrist_input: str = "root_relative"
     # Stage III: an FK branch's gate weight is at most its hand's contact probability (stage3.gate_weights)
     gate_contact_cap: bool = False
+    # physics cues (``physics``; always computed and returned as ``phys_*``), used by the model when set:
+    # the contact head and the gate read the rigid-body cues of both hands (10 more inputs each)
+    phys_contact: bool = False
+    # the FK offsets are the prior of the latched rigid-body lever arm (stage3.heads_apply)
+    phys_fk_offset: bool = False
+    # the root's horizontal mean velocity moves towards the inertial stride's by a learned λ
+    # (stage2.inertial_blend)
+    phys_root: bool = False
     head: str = "fusion"
     # performance
     fuse_heads: bool = True  # in step (streaming)
@@ -263,6 +271,13 @@ class Outputs:
     obj_pos_imu (3,) the three hypotheses; obj_pos_fk_only, obj_pos_imu_only (3,) the other
     heads; gate_logits (3,) z; gate_weights (3,) w; offset_dir (2, 3) u (object frame);
     offset_len (2,) l.
+    Physics (``physics``, no learning; the same from ``run`` and ``step``): phys_residual (2,)
+    rigid-fit residual per hand; phys_excitation (2,) forearm, phys_obj_excitation () object
+    acceleration energy (log); phys_rel_gyro (2,) relative angular velocity; phys_hold (2,)
+    hand-set hold score; phys_lever_arm (2, 3) latched lever arm (object frame, m);
+    phys_foot_vel (2, 3) zero-velocity-integrated ankle velocities, phys_foot_still (2,) 1.0 at
+    rest; phys_root_vel (3,) the inertial stride's root velocity (world, y = 0); root_vel_learned
+    (3,) the root velocity before the inertial fusion (= root_vel unless ``cfg.phys_root``).
     invalid_frame () bool: some sensor's sample was invalid and held.
     """
 
@@ -302,6 +317,16 @@ class Outputs:
     gate_weights: jax.Array
     offset_dir: jax.Array
     offset_len: jax.Array
+    phys_residual: jax.Array
+    phys_excitation: jax.Array
+    phys_obj_excitation: jax.Array
+    phys_rel_gyro: jax.Array
+    phys_hold: jax.Array
+    phys_lever_arm: jax.Array
+    phys_foot_vel: jax.Array
+    phys_foot_still: jax.Array
+    phys_root_vel: jax.Array
+    root_vel_learned: jax.Array
     invalid_frame: jax.Array
 
     def to_numpy(self) -> dict:
@@ -314,9 +339,10 @@ class Outputs:
 _S2_POSE_KEYS = ("pose", "global_rot", "joints_rel", "reduced_pose_6d", "joint_vel")
 
 
-def _outputs(s1, s2, s3, root, invalid):
-    kw = {k: s1[k] for k in ("hand_vel", "obj_vel_raw", "obj_vel", "stillness", "stationarity", "contact_logits_raw",
-                             "moving_logit", "contact_logits", "contact_prob", "contact_prior")}  # fmt: skip
+def _outputs(s1, s2, s3, root, invalid, phys):
+    kw = {f"phys_{k}": phys[k] for k in physics.CUE_KEYS if k != "lever_info"}
+    kw.update({k: s1[k] for k in ("hand_vel", "obj_vel_raw", "obj_vel", "stillness", "stationarity", "contact_logits_raw",
+                             "moving_logit", "contact_logits", "contact_prob", "contact_prior")})  # fmt: skip
     kw.update({k: v for k, v in s2.items() if k != "context"})
     kw.update(s3)
     joints = s2["joints_rel"] + root[..., None, :]
@@ -331,20 +357,50 @@ def _head(cfg, head):
 
 
 # ----------------------------------------------------------------------------------- offline
+def _raw_body_acc(cfg, body_world):
+    """The held raw body accelerations (..., 6, 3) m/s² from the world-frame features."""
+    return body_world.reshape(*body_world.shape[:-1], 6, 9)[..., :3] * cfg.acc_scale
+
+
+def physics_init(init: InitState) -> physics.PhysState:
+    """The physics cues' state before frame 0 from S0 (its root and ankle velocities)."""
+    return physics.init_state(init.joint_vel[0], init.joint_vel[np.array(physics.ANKLE_JOINTS)])
+
+
+def run_physics(cfg: ModelConfig, x: Inputs, init: InitState) -> dict:
+    """The ``physics`` cues over a sequence (one ``lax.scan``). -> {cue: (T, ...)}."""
+    _, cues = physics.phys_sequence(cfg.fps, _raw_body_acc(cfg, x.body_world), x.imu_ori, x.obj_acc, x.obj_ori,
+                                    physics_init(init))  # fmt: skip
+    return cues
+
+
 def run_stage1(params, cfg: ModelConfig, x: Inputs, init: InitState) -> dict:
-    """Stage I over a sequence. -> dict (fields as in ``Outputs``)."""
-    s1, _, _ = stage1.apply(params["stage1"], cfg, x, stage1.initial_states(params["stage1"], init), step=False)
-    return s1
+    """Stage I over a sequence. -> dict (fields as in ``Outputs``, and "phys": the ``physics`` cues
+    that Stages II and III read)."""
+    phys = run_physics(cfg, x, init)
+    s1, _, _ = stage1.apply(params["stage1"], cfg, x, stage1.initial_states(params["stage1"], init), step=False,
+                            phys=phys)  # fmt: skip
+    return {**s1, "phys": phys}
 
 
-def run_stage2(params, cfg: ModelConfig, x: Inputs, init: InitState):
-    """Stage II over a sequence. -> (dict of the Stage II fields of ``Outputs`` without root,
-    root (T, 3))."""
+def _inertial_buffer(init: InitState):
+    return jnp.tile(jnp.asarray(init.joint_vel[0], jnp.float32), (physics.STRIDE_WINDOW, 1))
+
+
+def run_stage2(params, cfg: ModelConfig, x: Inputs, init: InitState, phys=None):
+    """Stage II over a sequence. phys: the ``physics`` cues (``run_stage1(...)["phys"]``; computed
+    when None and ``cfg.phys_root`` needs them). -> (dict of the Stage II fields of ``Outputs``
+    without root, root (T, 3))."""
     p2 = params["stage2"]
     st = stage2.initial_states(p2, init)
     pose_out, _ = stage2.pose_apply(p2, cfg, x, init.offsets, st, step=False)
     prev = nn.shift_prev(pose_out["joints_rel"])
     tr, _ = stage2.translation_apply(p2, cfg, x, pose_out, prev, st, step=False)
+    tr["root_vel_learned"] = tr["root_vel"]
+    if cfg.phys_root:
+        phys = run_physics(cfg, x, init) if phys is None else phys
+        tr["root_vel"] = stage2.inertial_sequence(p2["inertial_weight"], tr["root_vel"], phys["root_vel"],
+                                                  _inertial_buffer(init))  # fmt: skip
     root = stage2.integrate_root(cfg, init.root, tr["root_vel"], pose_out["joints_rel"])
     return {**pose_out, **tr}, root
 
@@ -361,7 +417,9 @@ def run_stage3(params, cfg: ModelConfig, x: Inputs, init: InitState, s1: dict, j
     p3 = params["stage3"]
     wrist_rel = joints_rel[..., stage1.HAND_JOINTS, :]
     wrist_world = wrist_rel + root[..., None, :]
-    out, _ = stage3.heads_apply(p3, cfg, x, s1, wrist_rel, wrist_world, stage3.initial_states(p3, init), False, head)
+    phys = s1["phys"] if "phys" in s1 else run_physics(cfg, x, init)
+    out, _ = stage3.heads_apply(p3, cfg, x, s1, wrist_rel, wrist_world, stage3.initial_states(p3, init), False, head,
+                                phys)  # fmt: skip
     dt = 1.0 / cfg.fps
     p0 = init.obj_pos if fused_init is None else fused_init
     p, p_imu = stage3.fuse_sequence(p0, out["gate_weights"], out["obj_pos_fk_left"], out["obj_pos_fk_right"],
@@ -379,11 +437,11 @@ def run(params, cfg: ModelConfig, inputs: Inputs, init: InitState, root_override
     so under jit pass it as static (``static_argnames="head"``) or use
     ``dataclasses.replace(cfg, head=...)``. -> ``Outputs`` with a leading T axis."""
     s1 = run_stage1(params, cfg, inputs, init)
-    s2, root = run_stage2(params, cfg, inputs, init)
+    s2, root = run_stage2(params, cfg, inputs, init, s1["phys"])
     if root_override is not None:
         root = jnp.asarray(root_override, jnp.float32).reshape(root.shape)
     s3 = run_stage3(params, cfg, inputs, init, s1, s2["joints_rel"], root, head)
-    return _outputs(s1, s2, s3, root, inputs.invalid_frame)
+    return _outputs(s1, s2, s3, root, inputs.invalid_frame, s1["phys"])
 
 
 # ----------------------------------------------------------------------------------- streaming
@@ -394,7 +452,9 @@ class Carry:
     states: {"stage1"|"stage2"|"stage3": {head: (h, c)}} LSTM states (L, H) each; offsets (24, 3)
     the body; last_valid: ``Frame`` held samples; prev_obj_ori (3, 3); still_hist (W-1,)
     previous stillness scores, newest first; prev_joints_rel (24, 3); root (3,) r(t-1);
-    obj_pos (3,) p̂_O(t-1); obj_pos_imu_only (3,); t () int32 frames seen.
+    obj_pos (3,) p̂_O(t-1); obj_pos_imu_only (3,); phys: ``physics.PhysState``; inertial_buf
+    (W, 3) the learned root velocities of the last W frames (``stage2.inertial_blend``); t ()
+    int32 frames seen.
     """
 
     states: dict
@@ -406,6 +466,8 @@ class Carry:
     root: jax.Array
     obj_pos: jax.Array
     obj_pos_imu_only: jax.Array
+    phys: physics.PhysState
+    inertial_buf: jax.Array
     t: jax.Array
 
 
@@ -426,6 +488,8 @@ def init_carry(params, cfg: ModelConfig, init: InitState) -> Carry:
         root=jnp.asarray(init.root, jnp.float32),
         obj_pos=jnp.asarray(init.obj_pos, jnp.float32),
         obj_pos_imu_only=jnp.asarray(init.obj_pos, jnp.float32),
+        phys=physics_init(init),
+        inertial_buf=_inertial_buffer(init),
         t=jnp.zeros((), jnp.int32),
     )
 
@@ -441,15 +505,24 @@ def step(params, cfg: ModelConfig, carry: Carry, frame: Frame):
     prev_ori = jnp.where(first, held.obj_ori, carry.prev_obj_ori)
     x = inputs_from_held(held, valid, prev_ori, cfg.acc_scale)
     st = carry.states
-    s1, st1, hist = stage1.apply(params["stage1"], cfg, x, st["stage1"], step=True, still_hist=carry.still_hist)
+    phys_state, phys = physics.phys_update(cfg.fps, carry.phys, _raw_body_acc(cfg, x.body_world), x.imu_ori,
+                                           x.obj_acc, x.obj_ori)  # fmt: skip
+    s1, st1, hist = stage1.apply(params["stage1"], cfg, x, st["stage1"], step=True, still_hist=carry.still_hist,
+                                 phys=phys)  # fmt: skip
     p2 = params["stage2"]
     pose_out, st2 = stage2.pose_apply(p2, cfg, x, carry.offsets, st["stage2"], step=True)
     jr = pose_out["joints_rel"]
     prev_jr = jnp.where(first, jr, carry.prev_joints_rel)
     tr, st2b = stage2.translation_apply(p2, cfg, x, pose_out, prev_jr, st["stage2"], step=True)
+    tr["root_vel_learned"] = tr["root_vel"]
+    inertial_buf = carry.inertial_buf
+    if cfg.phys_root:
+        tr["root_vel"], inertial_buf = stage2.inertial_blend(p2["inertial_weight"], tr["root_vel"], phys["root_vel"],
+                                                             inertial_buf)  # fmt: skip
     root = stage2.root_update(cfg, carry.root, tr["root_vel"], jr)
     wrist_rel = jr[stage1.HAND_JOINTS, :]
-    s3, st3 = stage3.heads_apply(params["stage3"], cfg, x, s1, wrist_rel, wrist_rel + root, st["stage3"], True, head)
+    s3, st3 = stage3.heads_apply(params["stage3"], cfg, x, s1, wrist_rel, wrist_rel + root, st["stage3"], True, head,
+                                 phys)  # fmt: skip
     dt = 1.0 / cfg.fps
     p, p_imu = stage3.fuse_update(carry.obj_pos, s3["gate_weights"], s3["obj_pos_fk_left"], s3["obj_pos_fk_right"],
                                   s1["obj_vel"], dt)  # fmt: skip
@@ -458,9 +531,9 @@ def step(params, cfg: ModelConfig, carry: Carry, frame: Frame):
     new = Carry(
         states={"stage1": st1, "stage2": {**st2, **st2b}, "stage3": st3}, offsets=carry.offsets, last_valid=held,
         prev_obj_ori=held.obj_ori, still_hist=hist, prev_joints_rel=jr, root=root, obj_pos=p,
-        obj_pos_imu_only=p_io, t=carry.t + 1,
+        obj_pos_imu_only=p_io, phys=phys_state, inertial_buf=inertial_buf, t=carry.t + 1,
     )  # fmt: skip
-    return new, _outputs(s1, {**pose_out, **tr}, s3, root, x.invalid_frame)
+    return new, _outputs(s1, {**pose_out, **tr}, s3, root, x.invalid_frame, phys)
 
 
 def make_step(params, cfg: ModelConfig):

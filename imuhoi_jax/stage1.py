@@ -30,7 +30,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from . import body, geometry, nn
+from . import body, geometry, nn, physics
 from .nn import rnn_apply, rnn_group
 
 HAND_JOINTS = body.HAND_JOINTS  # (20, 21): left, right wrist
@@ -42,12 +42,18 @@ def n_contact_logits(cfg) -> int:
     return 3 if cfg.contact_moving_logit else 2
 
 
+def n_contact_inputs(cfg) -> int:
+    """36, plus the rigid-body cues of both hands (``physics.contact_features``) with ``cfg.phys_contact``."""
+    return 36 + (physics.N_CONTACT_FEATURES if cfg.phys_contact else 0)
+
+
 def init_params(key, cfg):
     k1, k2, k3 = jax.random.split(key, 3)
     return {
         "hand_vel": nn.rnn_init(k1, 54, 6, cfg.hand_vel_hidden, cfg.hand_vel_layers, n_init=6),
         "obj_vel": nn.rnn_init(k2, 12, 3, cfg.obj_vel_hidden, cfg.obj_vel_layers, n_init=3),
-        "contact": nn.rnn_init(k3, 36, n_contact_logits(cfg), cfg.contact_hidden, cfg.contact_layers, n_init=6),
+        "contact": nn.rnn_init(k3, n_contact_inputs(cfg), n_contact_logits(cfg), cfg.contact_hidden, cfg.contact_layers,
+                               n_init=6),
         **fixed_params(cfg),
     }
 
@@ -112,9 +118,11 @@ def contact_prior(prob):
 
 
 # ------------------------------------------------------------------------------ apply
-def apply(p, cfg, x, states, step: bool, still_hist=None):
+def apply(p, cfg, x, states, step: bool, still_hist=None, phys=None):
     """Stage I on a sequence (x fields (T, ...), ``step=False``) or one frame (``step=True``,
     ``still_hist`` (W-1,) required). x: ``inputs.Inputs`` (or a frame's worth of its fields).
+    phys: the ``physics`` cues of the same frames (needed with ``cfg.phys_contact``: the contact
+    head reads ``physics.contact_features`` as 10 more inputs).
 
     -> (out dict, states, still_hist). out: hand_vel (..., 2, 3), obj_vel_raw / obj_vel (..., 3),
     stillness / stationarity (...,), contact_logits_raw (..., 2), moving_logit (...,) (zero when
@@ -138,6 +146,8 @@ def apply(p, cfg, x, states, step: bool, still_hist=None):
     obj_vel = ov * g[..., None]
     hand_vel = hv.reshape(*hv.shape[:-1], 2, 3)
     c_in = jnp.concatenate([x.body_world[..., FOREARM_FEATS], x.obj, hv, obj_vel], -1)
+    if cfg.phys_contact:
+        c_in = jnp.concatenate([c_in, physics.contact_features(phys)], -1)
     logits, st_c = rnn_apply(p["contact"], c_in, states["contact"], step, unroll, hoist)
     raw = logits[..., :2]
     moving = logits[..., 2] if cfg.contact_moving_logit else jnp.zeros_like(raw[..., 0])

@@ -29,7 +29,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from . import body, geometry, nn
+from . import body, geometry, nn, physics
 from .nn import rnn_apply, rnn_group
 
 HEADS = ("fusion", "fk_only", "imu_only")
@@ -41,7 +41,8 @@ def init_params(key, cfg):
     return {
         "fk_left": nn.rnn_init(k1, 34, 4, cfg.fk_hidden, cfg.fk_layers, n_init=3),
         "fk_right": nn.rnn_init(k2, 34, 4, cfg.fk_hidden, cfg.fk_layers, n_init=3),
-        "gate": nn.rnn_init(k3, 14, 3, cfg.gate_hidden, cfg.gate_layers, n_init=6),
+        "gate": nn.rnn_init(k3, 14 + (physics.N_CONTACT_FEATURES if cfg.phys_contact else 0), 3, cfg.gate_hidden,
+                            cfg.gate_layers, n_init=6),
         **fixed_params(cfg),
     }
 
@@ -124,10 +125,14 @@ def fuse_sequence(p0, w, p_left, p_right, obj_vel, dt: float):
 
 
 # ------------------------------------------------------------------------------ apply
-def heads_apply(p, cfg, x, s1, wrist_rel, wrist_world, states, step: bool, head: str):
+def heads_apply(p, cfg, x, s1, wrist_rel, wrist_world, states, step: bool, head: str, phys=None):
     """Everything of Stage III that does not depend on the fused output: the two FK branches
     and the gate. x: ``Inputs`` fields (sequence or frame); s1: the Stage I out dict;
-    wrist_rel / wrist_world (..., 2, 3).
+    wrist_rel / wrist_world (..., 2, 3); phys: the ``physics`` cues (needed with
+    ``cfg.phys_contact``: the gate reads ``physics.contact_features``; and ``cfg.phys_fk_offset``:
+    each FK offset u l is the prior of the latched rigid-body lever arm, ``physics.lever_posterior``,
+    so an observed hold places the object where the IMUs say and an unobserved one where the
+    branch learned).
 
     -> (out, states): offset_dir (..., 2, 3), offset_len (..., 2), obj_pos_fk_left/right (..., 3),
     gate_logits (..., 3) (z, before the prior), gate_weights (..., 3), obj_pos_fk_only (..., 3).
@@ -145,10 +150,17 @@ def heads_apply(p, cfg, x, s1, wrist_rel, wrist_world, states, step: bool, head:
     us, ls, pos = [], [], []
     for s, (out, _) in enumerate(res):
         u, length = fk_offset(out)
+        if cfg.phys_fk_offset:
+            r = physics.lever_posterior(phys["lever_info"][..., s, :, :], phys["lever_arm"][..., s, :],
+                                        u * length[..., None])
+            length = geometry.safe_norm(r) + 1e-4
+            u = r / length[..., None]
         us.append(u)
         ls.append(length)
         pos.append(fk_position(wrist_world[..., s, :], x.obj_ori, u, length))
     g_in = jnp.concatenate([prob, s1["obj_vel"], x.obj], -1)
+    if cfg.phys_contact:
+        g_in = jnp.concatenate([g_in, physics.contact_features(phys)], -1)
     z, new["gate"] = rnn_apply(p["gate"], g_in, states["gate"], step, cfg.unroll, cfg.hoist_lstm_input)
     w = gate_weights(z, s1["contact_prior"], p["beta"], p["tau"], head, prob if cfg.gate_contact_cap else None)
     w_fk = gate_weights(z, s1["contact_prior"], p["beta"], p["tau"], "fk_only")

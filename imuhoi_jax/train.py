@@ -89,14 +89,20 @@ def _stage_seed_index(stage):
 
 @dataclasses.dataclass(frozen=True)
 class StageConfig:
+    """steps, lr, milestones (step decay x0.2); train_only: "top/key" paths (e.g.
+    "stage2/inertial_weight"): when given, only these subtrees of the stage's trainable ones learn
+    (a warm-started model's new parts alone), the rest stays frozen bit-exactly."""
+
     steps: int = 500
     lr: float = 2e-3
     milestones: tuple = ()
+    train_only: tuple = ()
 
     @classmethod
     def from_dict(cls, d):
         d = dict(d)
         d["milestones"] = tuple(d.get("milestones", ()))
+        d["train_only"] = tuple(d.get("train_only", ()))
         return cls(**d)
 
 
@@ -169,7 +175,11 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["stages"] = {k: dataclasses.asdict(v) | {"milestones": list(v.milestones)} for k, v in self.stages.items()}
+        d["stages"] = {k: {**{f: g for f, g in dataclasses.asdict(v).items() if f != "train_only" or g},
+                           "milestones": list(v.milestones)} for k, v in self.stages.items()}  # fmt: skip
+        for k, v in self.stages.items():
+            if v.train_only:
+                d["stages"][k]["train_only"] = list(v.train_only)
         if self.baseline is None:
             d.pop("baseline")
         if not self.init_from:
@@ -406,7 +416,8 @@ def _main_terms(params, mcfg, tcfg, groups, x, init, batch, mask, vmask, key=Non
     if "1" in groups:
         out["1"] = stage1_terms(s1, mcfg, tcfg, batch, mask, vmask)
     if {"2", "3"} & set(groups):
-        s2, root = jax.vmap(lambda x, i: M.run_stage2(params, mcfg, x, i))(x, init)
+        s2, root = jax.vmap(lambda x, i, q: M.run_stage2(params, mcfg, x, i, q))(x, init, s1["phys"]) if s1 is not None \
+            else jax.vmap(lambda x, i: M.run_stage2(params, mcfg, x, i))(x, init)
     if "2" in groups:
         out["2"] = stage2_terms(s2, root, batch, mask, vmask, fps)
     if "3" in groups:
@@ -543,6 +554,8 @@ def _stage_fns(mcfg, tcfg_json: str, stage: str, mesh=None, val_sharded: bool = 
 
     def labels(params):
         lab = stage_labels(params, trainable)
+        if sc.train_only:
+            lab = _train_only(lab, sc.train_only)
         if not learn_beta_tau and "stage3" in lab:  # beta, tau fixed unless the model config says otherwise
             lab["stage3"] = {**lab["stage3"], **{k: "frozen" for k in ("beta", "tau") if k in lab["stage3"]}}
         return lab
@@ -614,9 +627,60 @@ def _fit_contact_temperature(params, mcfg, tcfg, val_batches):
     return params, t
 
 
+def _train_only(labels, paths):
+    """Labels with every leaf "frozen" except those under the "top/key/..." ``paths`` (which keep
+    their stage's label). A path that names no subtree is a ValueError."""
+    out = jax.tree.map(lambda _: "frozen", labels)
+    for path in paths:
+        keys = path.split("/")
+        src, dst = labels, out
+        for k in keys[:-1]:
+            if not isinstance(src, dict) or k not in src:
+                raise ValueError(f"StageConfig.train_only: {path!r} names no parameter subtree")
+            src, dst = src[k], dst[k]
+        if not isinstance(src, dict) or keys[-1] not in src:
+            raise ValueError(f"StageConfig.train_only: {path!r} names no parameter subtree")
+        dst[keys[-1]] = src[keys[-1]]
+    return out
+
+
+# leaves a warm start may lack (new fixed parameters of a switch; they keep their initial values)
+WARM_START_NEW_LEAVES = ("inertial_weight",)
+
+
+def _warm_start(target, src, where: str):
+    """``src`` in the structure of ``target``: equal shapes are copied; a Linear weight (out, in)
+    whose source has fewer inputs gets them as its first columns and zeros for the new ones (the
+    new inputs then change nothing at step 0); a ``WARM_START_NEW_LEAVES`` leaf the source lacks
+    keeps the target's value. Anything else is a ValueError naming the path."""
+    if isinstance(target, dict):
+        if not isinstance(src, dict):
+            raise ValueError(f"{where}: expected a subtree, found an array")
+        extra = sorted(set(src) - set(target))
+        if extra:
+            raise ValueError(f"{where}: the source has leaves this model lacks: {extra}")
+        out = {}
+        for k, v in target.items():
+            if k not in src:
+                if k not in WARM_START_NEW_LEAVES:
+                    raise ValueError(f"{where}/{k}: missing in the source")
+                out[k] = v
+            else:
+                out[k] = _warm_start(v, src[k], f"{where}/{k}")
+        return out
+    a = np.asarray(src)
+    want = tuple(target.shape)
+    if a.shape == want and a.dtype == target.dtype:
+        return jnp.asarray(a)
+    if a.ndim == 2 and len(want) == 2 and a.shape[0] == want[0] and a.shape[1] < want[1] and where.endswith("w"):
+        return jnp.asarray(np.concatenate([a, np.zeros((want[0], want[1] - a.shape[1]), a.dtype)], 1))
+    raise ValueError(f"{where}: shape {a.shape} ({a.dtype}) in the source, {want} ({target.dtype}) in this model")
+
+
 def _init_from(params, init_from: dict):
     """Replace top-level subtrees of ``params`` by those of existing weights folders (main-model or
-    baseline weights). A missing key or a different tree / shape is a ValueError naming both."""
+    baseline weights), warm-started where this model has more (``_warm_start``: new input columns
+    zero, new switch leaves kept). A missing key or another tree / shape is a ValueError."""
     from .baselines.pipeline import load_any_weights
 
     params = dict(params)
@@ -626,11 +690,11 @@ def _init_from(params, init_from: dict):
         src, _ = load_any_weights(folder)
         if key not in src:
             raise ValueError(f"init_from: the weights in {folder} have no {key!r} subtree (keys: {sorted(src)})")
-        want = jax.tree.map(lambda a: (tuple(a.shape), str(a.dtype)), params[key])
-        got = jax.tree.map(lambda a: (tuple(np.shape(a)), str(np.asarray(a).dtype)), src[key])
-        if jax.tree.structure(want) != jax.tree.structure(got) or jax.tree.leaves(want) != jax.tree.leaves(got):
-            raise ValueError(f"init_from: {key!r} in {folder} has another structure or shapes than this model's")
-        params[key] = jax.tree.map(jnp.asarray, src[key])
+        try:
+            params[key] = _warm_start(params[key], src[key], key)
+        except ValueError as e:
+            raise ValueError(f"init_from: {key!r} in {folder} has another structure or shapes than this model's "
+                             f"({e})") from None
     return params
 
 
