@@ -167,9 +167,10 @@ def load_weights(directory):
     """Load weights: a folder, or the name of shipped weights (``imuhoi weights`` lists them;
     :func:`imuhoi_jax.shipped.resolve`). -> (params, ModelConfig). Raises CheckpointError on any problem."""
     from .model import ModelConfig, init_params
-    from .shipped import resolve
+    from .shipped import announce_license, resolve
 
     d = resolve(directory)
+    announce_license(d)
     cfg_path = d / "config.json"
     if not cfg_path.exists():
         raise CheckpointError(f"{d}: no config.json (is this a weights folder? expected config.json and params/)")

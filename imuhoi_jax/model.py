@@ -276,7 +276,8 @@ class Outputs:
     acceleration energy (log); phys_rel_gyro (2,) relative angular velocity; phys_hold (2,)
     hand-set hold score; phys_lever_arm (2, 3) latched lever arm (object frame, m);
     phys_foot_vel (2, 3) zero-velocity-integrated ankle velocities, phys_foot_still (2,) 1.0 at
-    rest; phys_root_vel (3,) the inertial stride's root velocity (world, y = 0); root_vel_learned
+    rest; phys_root_vel (3,) the inertial stride's root velocity (world, y = 0); phys_stride_ready
+    () 1.0 once both feet rested; root_vel_learned
     (3,) the root velocity before the inertial fusion (= root_vel unless ``cfg.phys_root``).
     invalid_frame () bool: some sensor's sample was invalid and held.
     """
@@ -326,6 +327,7 @@ class Outputs:
     phys_foot_vel: jax.Array
     phys_foot_still: jax.Array
     phys_root_vel: jax.Array
+    phys_stride_ready: jax.Array
     root_vel_learned: jax.Array
     invalid_frame: jax.Array
 
@@ -363,8 +365,8 @@ def _raw_body_acc(cfg, body_world):
 
 
 def physics_init(init: InitState) -> physics.PhysState:
-    """The physics cues' state before frame 0 from S0 (its root and ankle velocities)."""
-    return physics.init_state(init.joint_vel[0], init.joint_vel[np.array(physics.ANKLE_JOINTS)])
+    """The physics cues' state before frame 0 from S0 (its ankle velocities)."""
+    return physics.init_state(init.joint_vel[np.array(physics.ANKLE_JOINTS)])
 
 
 def run_physics(cfg: ModelConfig, x: Inputs, init: InitState) -> dict:
@@ -383,10 +385,6 @@ def run_stage1(params, cfg: ModelConfig, x: Inputs, init: InitState) -> dict:
     return {**s1, "phys": phys}
 
 
-def _inertial_buffer(init: InitState):
-    return jnp.tile(jnp.asarray(init.joint_vel[0], jnp.float32), (physics.STRIDE_WINDOW, 1))
-
-
 def run_stage2(params, cfg: ModelConfig, x: Inputs, init: InitState, phys=None):
     """Stage II over a sequence. phys: the ``physics`` cues (``run_stage1(...)["phys"]``; computed
     when None and ``cfg.phys_root`` needs them). -> (dict of the Stage II fields of ``Outputs``
@@ -400,7 +398,7 @@ def run_stage2(params, cfg: ModelConfig, x: Inputs, init: InitState, phys=None):
     if cfg.phys_root:
         phys = run_physics(cfg, x, init) if phys is None else phys
         tr["root_vel"] = stage2.inertial_sequence(p2["inertial_weight"], tr["root_vel"], phys["root_vel"],
-                                                  _inertial_buffer(init))  # fmt: skip
+                                                  phys["stride_ready"])  # fmt: skip
     root = stage2.integrate_root(cfg, init.root, tr["root_vel"], pose_out["joints_rel"])
     return {**pose_out, **tr}, root
 
@@ -489,7 +487,7 @@ def init_carry(params, cfg: ModelConfig, init: InitState) -> Carry:
         obj_pos=jnp.asarray(init.obj_pos, jnp.float32),
         obj_pos_imu_only=jnp.asarray(init.obj_pos, jnp.float32),
         phys=physics_init(init),
-        inertial_buf=_inertial_buffer(init),
+        inertial_buf=jnp.zeros((stage2.INERTIAL_WINDOW, 3), jnp.float32),
         t=jnp.zeros((), jnp.int32),
     )
 
@@ -518,7 +516,7 @@ def step(params, cfg: ModelConfig, carry: Carry, frame: Frame):
     inertial_buf = carry.inertial_buf
     if cfg.phys_root:
         tr["root_vel"], inertial_buf = stage2.inertial_blend(p2["inertial_weight"], tr["root_vel"], phys["root_vel"],
-                                                             inertial_buf)  # fmt: skip
+                                                             phys["stride_ready"], inertial_buf)  # fmt: skip
     root = stage2.root_update(cfg, carry.root, tr["root_vel"], jr)
     wrist_rel = jr[stage1.HAND_JOINTS, :]
     s3, st3 = stage3.heads_apply(params["stage3"], cfg, x, s1, wrist_rel, wrist_rel + root, st["stage3"], True, head,

@@ -35,12 +35,16 @@ frame t - n needs R_O(t)). Per hand an exponentially forgotten least-squares fit
 **Inertial stride (per foot).** Zero-velocity integration of the lower-leg IMUs' acceleration
 (at the ankle point when no body model places it): the foot counts as at rest when |a| <
 ``ZUPT_ACC`` for ``ZUPT_FRAMES`` frames; its velocity integrates a between rests and is reset to 0
-at each rest; the velocity left at a rest (the swing's drift) is taken out as a displacement of
-half of it times the swing's duration, booked at the rest frame (the causal twin of removing a
-linear drift over the swing). The root travels as far as the feet on average over a gait cycle,
-so ``root_vel`` is the mean horizontal velocity of the two feet over the last ``STRIDE_WINDOW``
-frames (y = 0: the vertical stays with the learned branches). No gait is learned: its path ratio
-does not depend on who walks.
+at each rest (a soft one too: below ``ZUPT_ACC_SOFT`` while the integrated speed is under
+``ZUPT_SPEED``, since real ankles roll and their smoothed acceleration may never fall below
+``ZUPT_ACC``; the swing's first and last soft frames are lost, -4 % of a clean minimum-jerk step,
+tests/test_physics.py); the velocity left at a rest (the swing's drift) is taken out as a displacement
+of half of it times the swing's duration, booked at the rest frame (the causal twin of removing a
+linear drift over the swing). Over each step the root travels as far as the mean of the two feet,
+so ``root_vel`` is that mean's horizontal part (y = 0: the vertical stays with the learned
+branches); ``stride_ready`` is 1 once both feet have rested since frame 0 (before that a foot's
+velocity is only as good as S0's). No gait is learned: its path ratio does not depend on who
+walks.
 """
 
 from __future__ import annotations
@@ -63,9 +67,10 @@ HOLD_RESIDUAL = 0.35  # ρ_0: residuals below this count as a hold
 HOLD_SHARPNESS = 12.0
 EXCITED = 1.0  # log(1 + S / ε) above this counts as moving
 ZUPT_ACC = 1.0  # m/s²: a foot at rest reads less than this
-ZUPT_FRAMES = 3  # ... for this many frames
+ZUPT_FRAMES = 2  # ... for this many frames
+ZUPT_ACC_SOFT = 2.5  # m/s²: ... or less than this while its integrated speed is under ZUPT_SPEED
+ZUPT_SPEED = 0.5  # m/s
 MAX_SWING_S = 1.5  # a swing longer than this is no step: its velocity decays
-STRIDE_WINDOW = 30  # frames (1 s at 30 fps): the root velocity is the feet's mean over these
 LOWER_LEG_IMUS = (1, 2)
 ANKLE_JOINTS = (7, 8)  # where the lower-leg IMUs' acceleration is read (the joints they are synthesised at)
 FOREARM_IMUS = (4, 5)
@@ -78,8 +83,8 @@ class PhysState:
     obj_ori_hist (2n, 3, 3) R_O(t-1 .. t-2n); obj_acc_hist (n, 3), arm_acc_hist (n, 2, 3) a(t-1 ..
     t-n); prev_arm_ori (2, 3, 3); fit_M (3, 3), fit_b (2, 3), fit_dd (2,) the forgotten rigid fit;
     energy_arm (2,), energy_obj (); gyro_rel (2,), gyro_sum (2,); latch_M (2, 3, 3), latch_b (2, 3);
-    foot_vel (2, 3) m/s; still_count (2,) frames; swing (2,) frames since the last rest;
-    stride_buf (W, 3) the feet's mean velocity of the last W frames; t () int32.
+    foot_vel (2, 3) m/s; still_count (2,) frames; swing (2,) frames since the last rest; rested
+    (2,) 1.0 once the foot rested; t () int32.
     """
 
     obj_ori_hist: jax.Array
@@ -98,28 +103,26 @@ class PhysState:
     foot_vel: jax.Array
     still_count: jax.Array
     swing: jax.Array
-    stride_buf: jax.Array
+    rested: jax.Array
     t: jax.Array
 
 
 # the per-frame cues (``phys_update``'s second output; ``model.Outputs`` names them ``phys_<key>``)
 CUE_KEYS = ("residual", "excitation", "obj_excitation", "rel_gyro", "hold", "lever_arm", "lever_info",
-            "foot_vel", "foot_still", "root_vel")  # fmt: skip
+            "foot_vel", "foot_still", "root_vel", "stride_ready")  # fmt: skip
 
 
-def init_state(root_vel=None, foot_vel=None) -> PhysState:
-    """The state before frame 0. root_vel (3,): the initial root velocity of S0 fills the stride
-    window; foot_vel (2, 3): the ankles' initial velocities (S0's ``joint_vel`` of the ankles);
-    zero when None, as after a calibration."""
+def init_state(foot_vel=None) -> PhysState:
+    """The state before frame 0. foot_vel (2, 3): the ankles' initial velocities (S0's
+    ``joint_vel`` of the ankles); zero when None, as after a calibration."""
     z = lambda *s: jnp.zeros(s, jnp.float32)  # noqa: E731
     eye = jnp.eye(3, dtype=jnp.float32)
-    rv = z(3) if root_vel is None else jnp.asarray(root_vel, jnp.float32) * jnp.array([1.0, 0.0, 1.0])
     return PhysState(
         obj_ori_hist=jnp.tile(eye, (2 * N_DIFF, 1, 1)), obj_acc_hist=z(N_DIFF, 3), arm_acc_hist=z(N_DIFF, 2, 3),
         prev_arm_ori=jnp.tile(eye, (2, 1, 1)), fit_M=z(3, 3), fit_b=z(2, 3), fit_dd=z(2), energy_arm=z(2),
         energy_obj=z(), gyro_rel=z(2), gyro_sum=z(2), latch_M=z(2, 3, 3), latch_b=z(2, 3),
         foot_vel=z(2, 3) if foot_vel is None else jnp.asarray(foot_vel, jnp.float32),
-        still_count=z(2), swing=z(2) if foot_vel is None else jnp.zeros(2), stride_buf=jnp.tile(rv, (STRIDE_WINDOW, 1)), t=jnp.zeros((), jnp.int32),
+        still_count=z(2), swing=z(2), rested=z(2), t=jnp.zeros((), jnp.int32),
     )  # fmt: skip
 
 
@@ -146,7 +149,7 @@ def phys_update(fps: float, state: PhysState, imu_acc, imu_ori, obj_acc, obj_ori
     -> (state, cues): residual (2,) ρ per hand (L, R); excitation (2,) of each forearm;
     obj_excitation (); rel_gyro (2,); hold (2,) in (0, 1); lever_arm (2, 3) r̂ object frame, m;
     lever_info (2, 3, 3) M; foot_vel (2, 3) world m/s (after the drift booking); foot_still (2,)
-    1.0 at rest; root_vel (3,) world m/s, y = 0.
+    1.0 at rest; root_vel (3,) world m/s, y = 0; stride_ready () 1.0 once both feet rested.
     """
     f32 = jnp.float32
     n = N_DIFF
@@ -195,29 +198,34 @@ def phys_update(fps: float, state: PhysState, imu_acc, imu_ori, obj_acc, obj_ori
     lever = jnp.linalg.solve(A_l, latch_b[..., None])[..., 0]
     # ---- zero-velocity integration of the lower legs (ankle point)
     foot_acc = imu_acc[jnp.array(LOWER_LEG_IMUS)]  # (2, 3)
-    quiet = geometry.safe_norm(foot_acc) < ZUPT_ACC
-    still_count = jnp.where(quiet, state.still_count + 1.0, 0.0)
-    at_rest = still_count >= ZUPT_FRAMES
-    onset = still_count == ZUPT_FRAMES
     v_pred = state.foot_vel + foot_acc / fps
     long_swing = state.swing > MAX_SWING_S * fps
     v_pred = jnp.where(long_swing[:, None], 0.9 * v_pred, v_pred)
-    booked = jnp.where(onset[:, None], -0.5 * v_pred * state.swing[:, None], 0.0)  # drift, as velocity x frames
+    a_mag = geometry.safe_norm(foot_acc)
+    # quiet: a clear rest, or a soft one where the integration says the foot has stopped (real
+    # ankles roll and their smoothed acceleration may never fall below ZUPT_ACC; mid-swing it passes
+    # zero too, but the foot is fast there)
+    quiet = (a_mag < ZUPT_ACC) | ((a_mag < ZUPT_ACC_SOFT) & (geometry.safe_norm(v_pred) < ZUPT_SPEED))
+    still_count = jnp.where(quiet, state.still_count + 1.0, 0.0)
+    at_rest = still_count >= ZUPT_FRAMES
+    onset = still_count == ZUPT_FRAMES
+    # the velocity left at a rest is the swing's drift, booked as such (velocity x frames)
+    booked = jnp.where(onset[:, None], -0.5 * v_pred * state.swing[:, None], 0.0)
     foot_vel = jnp.where(at_rest[:, None], 0.0, v_pred)
     swing = jnp.where(at_rest, 0.0, state.swing + 1.0)
     out_vel = foot_vel + booked
-    mean_v = jnp.mean(out_vel, 0) * jnp.array([1.0, 0.0, 1.0], f32)
-    stride_buf = _push(state.stride_buf, mean_v)
-    root_vel = jnp.mean(stride_buf, 0)
+    root_vel = jnp.mean(out_vel, 0) * jnp.array([1.0, 0.0, 1.0], f32)
+    rested = jnp.maximum(state.rested, at_rest.astype(f32))
     new = PhysState(
         obj_ori_hist=_push(oh, obj_ori), obj_acc_hist=_push(oah, obj_acc), arm_acc_hist=_push(ah, arm_acc),
         prev_arm_ori=arm_ori, fit_M=fit_M, fit_b=fit_b, fit_dd=fit_dd, energy_arm=energy_arm,
         energy_obj=energy_obj, gyro_rel=gyro_rel, gyro_sum=gyro_sum, latch_M=latch_M, latch_b=latch_b,
-        foot_vel=foot_vel, still_count=still_count, swing=swing, stride_buf=stride_buf, t=state.t + 1,
+        foot_vel=foot_vel, still_count=still_count, swing=swing, rested=rested, t=state.t + 1,
     )  # fmt: skip
     cues = {"residual": residual, "excitation": excitation, "obj_excitation": obj_excitation,
             "rel_gyro": rel_gyro, "hold": hold, "lever_arm": lever, "lever_info": latch_M,
-            "foot_vel": out_vel, "foot_still": at_rest.astype(f32), "root_vel": root_vel}  # fmt: skip
+            "foot_vel": out_vel, "foot_still": at_rest.astype(f32), "root_vel": root_vel,
+            "stride_ready": jnp.min(rested)}  # fmt: skip
     return new, jax.tree.map(jax.lax.stop_gradient, cues)
 
 

@@ -72,6 +72,29 @@ def newest() -> str:
     return n[-1]
 
 
+# licenses that let anyone use the weights for anything, commercial work included
+FREE_LICENSES = ("MIT", "Apache-2.0", "CC-BY-4.0")
+
+
+def default() -> str:
+    """The weights every command runs without ``--weights`` (``imuhoi demo``): the newest shipped
+    weights with a ``FREE_LICENSES`` license, so that an install never hands non-commercial weights
+    to a user who did not ask for them; the newest of all when none is free."""
+    n = names()
+    free = [x for x in n if license_of(root() / x) in FREE_LICENSES]
+    return free[-1] if free else newest()
+
+
+def announce_license(folder) -> None:
+    """Print ``license_line`` to stderr when the weights' license is not a free one (every command
+    that loads them: non-commercial weights never run unannounced)."""
+    import sys
+
+    lic = license_of(folder)
+    if lic not in FREE_LICENSES and lic != "unknown":
+        print(f"note: {license_line(folder)}", file=sys.stderr)
+
+
 def path(name: str) -> Path:
     """The folder of the shipped weights ``name`` (CheckpointError naming the shipped ones if unknown)."""
     if name in names():

@@ -88,7 +88,7 @@ def init_params(key, cfg):
 
 def fixed_params(cfg):
     """The non-random leaves: the stance-foot velocity bias (pelvis frame, zero at init); with
-    ``cfg.phys_root`` the inertial weight λ (``inertial_blend``, zero at init: the learned root)."""
+    ``cfg.phys_root`` the inertial weight λ (``inertial_blend``; zero at init: the learned root)."""
     p = {"stance_bias": jnp.zeros((3,), jnp.float32)}
     if cfg.phys_root:
         p["inertial_weight"] = jnp.zeros((), jnp.float32)
@@ -211,22 +211,26 @@ def translation_apply(p, cfg, x, pose_out, prev_joints_rel, states, step: bool):
     return out, {"foot_contact": st_f, "trunk_vel": st_t}
 
 
-def inertial_blend(lam, root_vel, phys_root_vel, buf):
-    """One frame of the inertial stride fusion (a complementary filter): the learned root
-    velocity keeps its within-step shape, its mean over the last W frames is moved towards the
-    inertial stride's (``physics`` ``root_vel``, itself a W-frame mean) by λ = clip(λ, 0, 1):
-    v = v_learned + λ (v_inertial - mean_W(v_learned)), horizontal (x, z) only.
-    lam () the learned weight; root_vel, phys_root_vel (3,); buf (W, 3) the learned velocities of
-    the previous W frames, newest first. -> (v (3,), buf)."""
-    buf = jnp.concatenate([root_vel[None], buf[:-1]], 0)
-    corr = (phys_root_vel - jnp.mean(buf, 0)) * jnp.array([1.0, 0.0, 1.0], root_vel.dtype)
-    return root_vel + jnp.clip(lam, 0.0, 1.0) * corr, buf
+INERTIAL_WINDOW = 16  # frames (about one step): the inertial fusion corrects the root's mean over these
 
 
-def inertial_sequence(lam, root_vel, phys_root_vel, buf):
-    """``inertial_blend`` over a sequence (one ``lax.scan``). root_vel, phys_root_vel (T, 3);
-    buf (W, 3) the state before frame 0. -> (T, 3)."""
-    _, v = jax.lax.scan(lambda b, xs: inertial_blend(lam, *xs, b)[::-1], buf, (root_vel, phys_root_vel))
+def inertial_blend(lam, root_vel, phys_root_vel, ready, buf):
+    """One frame of the inertial stride fusion, a complementary filter: the learned root velocity
+    keeps its within-step shape and its mean over the last ``INERTIAL_WINDOW`` frames moves towards
+    the inertial stride's (``physics`` ``root_vel``) by the learned weight λ (0 at init: the learned
+    root): v = v_learned + λ mean_W(ready (v_inertial - v_learned)), horizontal (x, z) only.
+    lam (); root_vel, phys_root_vel (3,); ready () ``physics`` ``stride_ready``; buf (W, 3) the
+    gated differences of the previous W frames, newest first. -> (v (3,), buf)."""
+    diff = ready * (phys_root_vel - root_vel) * jnp.array([1.0, 0.0, 1.0], root_vel.dtype)
+    buf = jnp.concatenate([diff[None], buf[:-1]], 0)
+    return root_vel + lam * jnp.mean(buf, 0), buf
+
+
+def inertial_sequence(lam, root_vel, phys_root_vel, ready):
+    """``inertial_blend`` over a sequence (one ``lax.scan`` from an empty window). root_vel,
+    phys_root_vel (T, 3); ready (T,). -> (T, 3)."""
+    buf = jnp.zeros((INERTIAL_WINDOW, 3), root_vel.dtype)
+    _, v = jax.lax.scan(lambda b, xs: inertial_blend(lam, *xs, b)[::-1], buf, (root_vel, phys_root_vel, ready))
     return v
 
 

@@ -116,7 +116,7 @@ class TrainConfig:
     ``compose.ComposeConfig`` dict, and libraries, the real-motion libraries by path
     (``realmotion.resolve_libraries``; default the shipped CMU one) with optional library_shares,
     and motion_augment, keyword arguments of ``realmotion.augment`` for the real training clips).
-    model: overrides of ``model.ModelConfig`` fields. stages: {"1"|"2"|"3"|"joint": StageConfig}.
+    model: overrides of ``model.ModelConfig`` fields. stages: {"1"|"2"|"3"|"joint": StageConfig} (a stage left out does not run).
     augment: ``imu.NoiseConfig`` fields of the training noise (applied inside the jitted step).
     switches of the paper-only Stage I items: use_focal, use_integral, fit_temperature
     (use_stationarity_gate lives in the model config).
@@ -767,7 +767,7 @@ def train(config: TrainConfig, workdir, stages=None, resume: bool = False, progr
     total_steps = 0
     done_stages = []
     for stage in TRAIN_ORDER:
-        if stage not in stages:
+        if stage not in stages or stage not in config.stages:  # a stage the config leaves out does not run
             continue
         n_steps = _stage_steps(config, stage)
         tx, step_fn, val_fn = _stage_fns(mcfg, json.dumps(config.to_dict(), sort_keys=True), stage, mesh, val_sharded)

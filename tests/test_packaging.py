@@ -128,14 +128,31 @@ def test_weights_command_reads_licenses_and_figures_from_disk(tmp_path, monkeypa
     _fake_root(tmp_path, monkeypatch)
     assert cli.main(["weights"]) == 0
     out = capsys.readouterr().out
-    assert "imuhoi-v3-nc  (default)" in out  # sorts last: the newest
+    assert "imuhoi-v3-nc  (default)" in out  # sorts last and no free weights beside it: the newest
     assert "license:        CC-BY-NC-4.0" in out and "license:        unknown" in out
     assert "Bandai-Namco-Research-Motiondataset (CC BY-NC 4.0)." in out and "more" not in out
     assert "Obj Err 12.35 cm" in out
     assert cli.main(["weights", "--json"]) == 0
     j = json.loads(capsys.readouterr().out)
     assert j["newest"] == "imuhoi-v3-nc" and [w["name"] for w in j["weights"]] == ["imuhoi-a0", "imuhoi-v3-nc"]
+    assert j["default"] == "imuhoi-v3-nc"
     assert shipped.license_line(tmp_path / "shipped" / "imuhoi-v3-nc").startswith("weights imuhoi-v3-nc: license CC-BY-NC-4.0")
+
+
+def test_default_is_the_newest_freely_usable_and_nc_weights_announce_their_license(tmp_path, monkeypatch, capsys):
+    r = _fake_root(tmp_path, monkeypatch)
+    mit = r / "imuhoi-v2-mit"
+    mit.mkdir()
+    (mit / "config.json").write_text("{}")
+    (mit / "LICENSE").write_text("MIT License\n\nCopyright ...")
+    assert shipped.newest() == "imuhoi-v3-nc" and shipped.default() == "imuhoi-v2-mit"
+    assert cli.main(["weights"]) == 0
+    assert "imuhoi-v2-mit  (default)" in capsys.readouterr().out
+    shipped.announce_license(r / "imuhoi-v3-nc")
+    assert "license CC-BY-NC-4.0" in capsys.readouterr().err
+    shipped.announce_license(mit)
+    shipped.announce_license(r / "imuhoi-a0")  # no LICENSE: a training run's folder, nothing to say
+    assert capsys.readouterr().err == ""
 
 
 def test_weights_command_on_the_shipped_folders(capsys):

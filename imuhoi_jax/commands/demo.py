@@ -32,7 +32,8 @@ QUICK = {"n_test": 2, "n_real": 2, "n_long": 0}
 def add_arguments(p):
     p.add_argument("--out", default="demo_out", help="output folder (created)")
     p.add_argument("--weights", default=None, metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights`) "
-                   "or a weights folder (default: the newest shipped)")  # fmt: skip
+                   "or a weights folder (default: the newest freely usable (MIT) shipped weights; non-commercial ones "
+                   "only when named)")  # fmt: skip
     p.add_argument("--n-test", type=int, default=None, help="number of fresh 5-10 s test sequences (default 8; 2 with --quick)")
     p.add_argument("--n-real", type=int, default=None, help="number of fresh real-motion test sequences (CMU "
                    "subject 06, never trained on, HOI composed on it; default 4; 2 with --quick)")
@@ -75,7 +76,7 @@ def main(args) -> int:
     progress = not args.no_progress
     t0 = time.time()
     try:
-        wdir = shipped.resolve(args.weights if args.weights is not None else shipped.newest())
+        wdir = shipped.resolve(args.weights if args.weights is not None else shipped.default())
         params, cfg = load_weights(wdir)
     except CheckpointError as e:
         print(f"imuhoi demo: error: {e}\n(train a model with `imuhoi train --config experiments/configs/synthetic.json "

@@ -2,8 +2,8 @@
 
 For each: its name (what ``--weights NAME`` takes in every command), folder, license (read from its
 ``LICENSE``), training data (its ``CREDITS.md``) and headline figures (its ``metrics.json``: the
-fusion head, the model's own root, on the test sets it was selected and scored on). The newest
-(last in sort order) is what ``imuhoi demo`` runs.
+fusion head, the model's own root, on the test sets it was selected and scored on). The default,
+what ``imuhoi demo`` runs, is the newest freely usable one (``shipped.default``).
 """
 
 HELP = "list the shipped weights: name, training data, license, headline figures (--weights NAME takes these)"
@@ -30,17 +30,19 @@ def main(args) -> int:
     from imuhoi_jax import shipped
 
     names = shipped.names()
+    default = shipped.default() if names else None
     infos = [shipped.describe(shipped.path(n)) for n in names]
     if args.as_json:
         print(json.dumps({"root": str(shipped.root()) if names else None, "newest": names[-1] if names else None,
-                          "weights": infos}, indent=2))  # fmt: skip
+                          "default": default, "weights": infos}, indent=2))  # fmt: skip
         return 0
     if not names:
         print("no weights are shipped with this install (imuhoi_jax._weights is missing); pass --weights FOLDER")
         return 0
-    print(f"{len(names)} shipped weights in {shipped.root()} (newest last; `imuhoi demo` runs {names[-1]}):")
+    print(f"{len(names)} shipped weights in {shipped.root()} (newest last; `imuhoi demo` runs {default}, "
+          "the newest freely usable one):")
     for info in infos:
-        print(f"\n{info['name']}" + ("  (default)" if info["name"] == names[-1] else ""))
+        print(f"\n{info['name']}" + ("  (default)" if info["name"] == default else ""))
         print(f"  license:        {info['license']}" + (f" ({info['license_file']})" if info["license_file"] else ""))
         print(textwrap.fill(info["training_data"], 100, initial_indent="  training data:  ",
                             subsequent_indent=" " * 18))  # fmt: skip
