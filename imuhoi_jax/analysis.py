@@ -37,7 +37,8 @@ Per-frame object error e_t = |p̂_O(t) - p_O(t)| (cm); Obj Err = mean_t e_t (``m
 - ``counterfactuals``: Obj Err with the ground-truth contact prior (``gt_prior``), the FK-only and
   IMU-only heads, and each branch alone.
 - ``analyze``: all of it for one sequence -> (JSON-able results, arrays for the figures);
-  ``write_figures`` draws weights.png, branch_errors.png, sensitivity.png, sweep.png.
+  ``write_figures`` draws weights.png, branch_errors.png, sensitivity.png, sweep.png and
+  physics.png (the ``physics`` cues beside the gate, DESIGN 13; ``physics_arrays``).
 
 Docs: docs/analysis.md.
 """
@@ -110,7 +111,10 @@ def _prepare(params, cfg, x, init, gt_obj_pos, root_override):
         root = jnp.asarray(root_override, jnp.float32).reshape(root.shape)
     s3 = model.run_stage3(params, cfg, x, init, s1, s2["joints_rel"], root, head="fusion")
     p3 = params["stage3"]
-    aux = {"stage1": s1, "joints_rel": s2["joints_rel"], "root": root}
+    aux = {"stage1": s1, "joints_rel": s2["joints_rel"], "root": root, "root_vel": s2["root_vel"],
+           "root_vel_learned": s2.get("root_vel_learned", s2["root_vel"])}  # fmt: skip
+    if "offset_len" in s3:
+        aux["offset_len"] = s3["offset_len"]
     return aux, Fixed(
         z=s3["gate_logits"], contact_logits=s1["contact_logits"], prior=s1["contact_prior"],
         p_left=s3["obj_pos_fk_left"], p_right=s3["obj_pos_fk_right"], obj_vel=s1["obj_vel"],
@@ -128,8 +132,9 @@ def prepare(params, cfg, x, init, gt_obj_pos, root_override=None, return_aux: bo
     """Run Stages I, II and the Stage III heads once (jitted). x: ``inputs.Inputs`` (T frames);
     init: ``inputs.InitState``; gt_obj_pos (T, 3) the ground-truth object positions; root_override
     (T, 3) the ground-truth root for the "without root translation" protocol (None: predicted).
-    -> ``Fixed``; with ``return_aux`` (Fixed, {"stage1": Stage I out dict, "joints_rel" (T, 24, 3),
-    "root" (T, 3)}), the inputs of ``model.run_stage3``."""
+    -> ``Fixed``; with ``return_aux`` (Fixed, {"stage1": Stage I out dict (with "phys", the
+    ``physics`` cues), "joints_rel" (T, 24, 3), "root" (T, 3)}, the inputs of ``model.run_stage3``,
+    and "root_vel", "root_vel_learned" (T, 3) of Stage II, "offset_len" (T, 2) of Stage III)."""
     T = x.n_frames
     gt = np.asarray(gt_obj_pos, np.float32)
     if gt.shape != (T, 3):
@@ -396,7 +401,8 @@ def analyze(params, cfg, seq, window: int = 150, betas=DEFAULT_BETAS, taus=DEFAU
     root = None
     if protocol == "without_root":
         root = _field(seq, "root")
-    fx = prepare(params, cfg, x, init, gt_pos, root)
+    fx, aux = prepare(params, cfg, x, init, gt_pos, root, return_aux=True)
+    phys_arrays = physics_arrays(aux, seq, float(cfg.fps))
     T = fx.n_frames
     beta, tau = float(fx.beta), float(fx.tau)
     W = min(int(window), T)
@@ -455,6 +461,8 @@ def analyze(params, cfg, seq, window: int = 150, betas=DEFAULT_BETAS, taus=DEFAU
         "gate": {"mean_weights": _list(w.mean(0)), "mean_entropy": float(ent.mean()),
                  "max_entropy": math.log(3.0)},
     }  # fmt: skip
+    if phys_arrays:
+        results["physics"] = physics_summary(phys_arrays, contact)
     if contact is not None:
         c = np.asarray(contact, bool)
         results["gate"]["mean_weights_by_gt_contact"] = {
@@ -471,8 +479,105 @@ def analyze(params, cfg, seq, window: int = 150, betas=DEFAULT_BETAS, taus=DEFAU
         **{f"sensitivity_lag_{k}": v for k, v in lags.items()},
         "sweep_beta": betas, "sweep_tau": taus, "sweep_obj_err": sw_err, "sweep_entropy": sw_ent,
         "beta": np.float32(beta), "tau": np.float32(tau), "fps": np.float32(cfg.fps),
+        **phys_arrays,
     }  # fmt: skip
     return results, {k: v for k, v in arrays.items() if v is not None}
+
+
+# ------------------------------------------------------------------------------ physics cues
+PHYS_CUES = ("residual", "excitation", "obj_excitation", "rel_gyro", "hold", "lever_arm", "root_vel", "stride_ready")
+
+
+def physics_arrays(aux, seq, fps: float) -> dict:
+    """The arrays of ``physics.png`` (DESIGN 13: the physics cues beside the gate) from
+    ``prepare(..., return_aux=True)``'s aux and the sequence. -> {} when the model has no physics
+    cues, else (numpy; L, R order per hand):
+
+    phys_<cue> for cue in ``PHYS_CUES`` (as ``model.Outputs``; phys_lever_arm (T, 2, 3) object
+    frame, m); phys_lever_arm_len (T, 2) |phys_lever_arm|; contact_prob (T, 2) Stage I;
+    offset_len (T, 2) Stage III's FK offset length l; root_vel, root_vel_learned (T, 3) Stage II
+    (the model's root velocity after and before the inertial fusion). With ground truth:
+    offset_len_gt (T, 2) |R_O^T (p_IMU - p_wrist,s)|, the true lever arm from wrist joint s
+    (``stage1.HAND_JOINTS``) to the object IMU in the object IMU's frame (R_O = obj_imu_ori,
+    p_IMU = obj_pos - obj_rot obj_ref_offset), every frame (the figure shows the contact
+    frames); root_vel_gt (T, 3) central difference of the ground-truth root (m/s)."""
+    s1 = aux["stage1"]
+    phys = s1.get("phys") if isinstance(s1, dict) else None
+    if not phys:
+        return {}
+    out = {f"phys_{k}": np.asarray(phys[k], np.float32) for k in PHYS_CUES if k in phys}
+    if "phys_lever_arm" in out:
+        out["phys_lever_arm_len"] = np.linalg.norm(out["phys_lever_arm"], axis=-1)
+    out["contact_prob"] = np.asarray(s1["contact_prob"], np.float32)
+    for k in ("offset_len", "root_vel", "root_vel_learned"):
+        if k in aux:
+            out[k] = np.asarray(aux[k], np.float32)
+    joints, gt_pos, ori = _field(seq, "joints"), _field(seq, "obj_pos"), _field(seq, "obj_imu_ori")
+    if joints is not None and gt_pos is not None and ori is not None:
+        p_imu = np.asarray(gt_pos, np.float64)
+        rot, ref = _field(seq, "obj_rot"), _field(seq, "obj_ref_offset")
+        if rot is not None and ref is not None:
+            p_imu = p_imu - np.einsum("tij,j->ti", rot, ref)
+        d = p_imu[:, None, :] - np.asarray(joints, np.float64)[:, list(stage1.HAND_JOINTS), :]  # (T, 2, 3) world
+        r = np.einsum("tji,tsj->tsi", np.asarray(ori, np.float64), d)  # R_O^T d
+        out["offset_len_gt"] = np.linalg.norm(r, axis=-1).astype(np.float32)
+    root = _field(seq, "root")
+    if root is not None and len(root) > 1:
+        out["root_vel_gt"] = (np.gradient(np.asarray(root, np.float64), axis=0) * fps).astype(np.float32)
+    return out
+
+
+def _hspeed(v):
+    """Horizontal speed |(v_x, v_z)| (Y up). (T, 3) -> (T,)."""
+    v = np.asarray(v, np.float64)
+    return np.hypot(v[:, 0], v[:, 2])
+
+
+def _mean(a, m=None):
+    a = np.asarray(a, np.float64)
+    if m is not None:
+        a = a[np.asarray(m, bool)]
+    return float(a.mean()) if a.size else None
+
+
+def physics_summary(pa: dict, contact=None) -> dict:
+    """The JSON part of ``physics.png`` (``analysis.json["physics"]``): per hand the mean
+    rigid-fit residual and hold score (on and off that hand's ground-truth contact frames when
+    contact (T, 2) is given, else over all frames), the lever-arm lengths (m) on contact frames,
+    and the mean horizontal root speeds (m/s)."""
+    c = None if contact is None else np.asarray(contact, bool)
+    out = {}
+    for key in ("residual", "hold"):
+        v = pa.get(f"phys_{key}")
+        if v is None:
+            continue
+        out[key] = {}
+        for s, hand in enumerate(("left", "right")):
+            if c is None:
+                out[key][hand] = {"all": _mean(v[:, s])}
+            else:
+                out[key][hand] = {"gt_contact": _mean(v[:, s], c[:, s]), "no_contact": _mean(v[:, s], ~c[:, s])}
+    if "phys_lever_arm_len" in pa:
+        lev = {}
+        for s, hand in enumerate(("left", "right")):
+            m = np.ones(len(pa["phys_lever_arm_len"]), bool) if c is None else c[:, s]
+            e = {"frames": int(m.sum()), "latched_mean": _mean(pa["phys_lever_arm_len"][:, s], m)}
+            if "offset_len" in pa:
+                e["fk_offset_mean"] = _mean(pa["offset_len"][:, s], m)
+            if c is not None and "offset_len_gt" in pa:
+                e["gt_mean"] = _mean(pa["offset_len_gt"][:, s], m)
+                e["latched_mean_abs_err"] = _mean(np.abs(pa["phys_lever_arm_len"][:, s] - pa["offset_len_gt"][:, s]), m)
+            lev[hand] = e
+        out["lever_arm_len_m"] = {"on": "all frames" if c is None else "ground-truth contact frames of the hand",
+                                  **lev}  # fmt: skip
+    speeds = {name: _mean(_hspeed(pa[k])) for name, k in (("fused", "root_vel"), ("learned", "root_vel_learned"),
+                                                           ("inertial", "phys_root_vel"), ("gt", "root_vel_gt"))
+              if k in pa}  # fmt: skip
+    if speeds:
+        out["root_speed_mean_m_s"] = speeds
+    if "phys_stride_ready" in pa:
+        out["stride_ready_share"] = _mean(pa["phys_stride_ready"] > 0.5)
+    return out
 
 
 def _list(a):
@@ -481,7 +586,7 @@ def _list(a):
 
 
 # ------------------------------------------------------------------------------ figures
-_COL = {"L": "#2874a6", "R": "#c0392b", "IMU": "#7d3c98", "fusion": "#111111"}
+_COL = {"L": "#2874a6", "R": "#c0392b", "IMU": "#7d3c98", "fusion": "#111111", "hold": "#1e8449"}
 
 
 def _finish(plt, fig, path, title, rect=None):
@@ -673,13 +778,119 @@ def plot_sweep(arrays, path, title=""):
     return _finish(plt, fig, path, title, rect=(0, 0.03, 1, 1))
 
 
+def _shade(ax, t, mask, color, alpha=0.13):
+    if mask is not None and np.any(mask):
+        ax.fill_between(t, 0, 1, where=np.asarray(mask, bool), step="mid", color=color, alpha=alpha, lw=0,
+                        transform=ax.get_xaxis_transform())  # fmt: skip
+
+
+def _legend_right(ax):
+    ax.legend(fontsize=6.5, loc="upper left", bbox_to_anchor=(1.005, 1.02), framealpha=0.9, borderaxespad=0.2)
+
+
+def plot_physics(arrays, path, title=""):
+    """The physics cues beside the gate (DESIGN 13), five panels sharing the time axis below a
+    strip of the ground-truth contact: (1) the gate weights w_L, w_R, w_IMU; (2, 3) per hand the
+    rigid-fit residual, the hold score and Stage I's contact probability, that hand's ground-truth
+    contact shaded; (4) the latched lever-arm length |phys_lever_arm| per hand, Stage III's FK
+    offset length, and the true hand-object offset on that hand's contact frames; (5) the
+    horizontal root speed of the model (after and before the inertial fusion), of the inertial
+    stride and of the ground truth, frames before stride_ready shaded."""
+    plt = _plt()
+    w, fps = arrays["gate_weights"], float(arrays["fps"])
+    T = w.shape[0]
+    t = np.arange(T) / fps
+    c = arrays.get("contact_gt")
+    fig, strip, axes = _with_strip(plt, c, 5, 1.3, width=9.0)
+    if strip is not None:
+        _contact_strip(strip, c, fps, T)
+    ax = axes[0]
+    _shade_any(ax, t, c)
+    for k, (lab, col) in enumerate((("w_L (left FK)", _COL["L"]), ("w_R (right FK)", _COL["R"]),
+                                    ("w_IMU", _COL["IMU"]))):  # fmt: skip
+        ax.plot(t, w[:, k], color=col, lw=1.3, label=lab)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title("gate weights w (grey: any ground-truth contact)", fontsize=8, loc="left")
+    _legend_right(ax)
+    for s, hand in enumerate(("left", "right")):
+        ax = axes[1 + s]
+        col = _COL["LR"[s]]
+        _shade(ax, t, None if c is None else c[:, s], col)
+        top = 1.03
+        if "phys_residual" in arrays:
+            rho = arrays["phys_residual"][:, s]
+            ax.plot(t, rho, color=col, lw=1.3, label="rigid-fit residual rho")
+            top = max(top, min(1.6, float(np.nanmax(rho)) * 1.03 if np.isfinite(rho).any() else top))
+        if "phys_hold" in arrays:
+            ax.plot(t, arrays["phys_hold"][:, s], "--", color=_COL["hold"], lw=1.3, label="hold score")
+        if "contact_prob" in arrays:
+            ax.plot(t, arrays["contact_prob"][:, s], ":", color=_COL["fusion"], lw=1.3, label="contact prob (Stage I)")
+        ax.set_ylim(-0.03, top)
+        ax.set_title(f"{hand} hand: rigid fit of forearm and object IMU"
+                     + ("" if c is None else f" (shaded: {hand} ground-truth contact)"), fontsize=8, loc="left")
+        _legend_right(ax)
+    ax = axes[3]
+    tops = [10.0]  # y range: the FK offset's 75th percentile (its transient after S0 goes off-scale), others' 95th
+    for s, hand in enumerate(("L", "R")):
+        col = _COL[hand]
+        if "phys_lever_arm_len" in arrays:
+            v = arrays["phys_lever_arm_len"][:, s] * CM
+            ax.plot(t, v, color=col, lw=1.3, label=f"latched lever arm {hand}")
+            tops.append(float(np.nanpercentile(v, 95)))
+        if "offset_len" in arrays:
+            v = arrays["offset_len"][:, s] * CM
+            ax.plot(t, v, ":", color=col, lw=1.0, label=f"FK offset l {hand}")
+            tops.append(float(np.nanpercentile(v, 75)))
+        if c is not None and "offset_len_gt" in arrays and c[:, s].any():
+            v = np.where(c[:, s], arrays["offset_len_gt"][:, s] * CM, np.nan)
+            ax.plot(t, v, color=col, lw=4.5, alpha=0.35, solid_capstyle="butt",
+                    label=f"true offset {hand} (contact)")  # fmt: skip
+            tops.append(float(np.nanmax(v)))
+    ax.set_ylim(0, min(max(t_ for t_ in tops if np.isfinite(t_)) * 1.25, 150.0))
+    ax.set_ylabel("cm", fontsize=7)
+    ax.set_title("lever-arm length, wrist to object IMU (object frame)", fontsize=8, loc="left")
+    _legend_right(ax)
+    ax = axes[4]
+    if "phys_stride_ready" in arrays:
+        _shade(ax, t, arrays["phys_stride_ready"] < 0.5, "#d4ac0d", alpha=0.15)
+    same = "root_vel_learned" in arrays and "root_vel" in arrays and np.allclose(
+        arrays["root_vel_learned"], arrays["root_vel"], atol=1e-6)  # fmt: skip
+    rows = [("root_vel_gt", "ground truth", "#7f8c8d", 2.6),
+            ("root_vel_learned", "learned (before inertial fusion)", "#e67e22", 1.0),
+            ("phys_root_vel", "inertial stride", _COL["hold"], 1.0),
+            ("root_vel", "model root_vel (= learned)" if same else "model root_vel (fused)",
+             _COL["fusion"], 1.3)]  # fmt: skip
+    tops = [0.5]  # y range: the ground truth's maximum and the others' 98th percentiles (spikes clipped)
+    for key, lab, col, lw in rows:
+        if key not in arrays or (same and key == "root_vel_learned"):
+            continue
+        v = _hspeed(arrays[key])
+        ax.plot(t, v, color=col, lw=lw, alpha=0.6 if key == "root_vel_gt" else 1.0, label=f"{lab} ({np.mean(v):.2f})")
+        tops.append(float(np.nanmax(v) if key == "root_vel_gt" else np.nanpercentile(v, 98)))
+    ax.set_ylim(0, max(tops) * 1.15)
+    ax.set_ylabel("m/s", fontsize=7)
+    ax.set_title("horizontal root speed (legend: mean, m/s"
+                 + ("; yellow: stride not ready)" if "phys_stride_ready" in arrays else ")"), fontsize=8, loc="left")
+    _legend_right(ax)
+    for ax in axes:
+        ax.tick_params(labelsize=7)
+    axes[-1].set_xlabel("time (s)", fontsize=7)
+    return _finish(plt, fig, path, title)
+
+
 FIGURES = {"weights.png": plot_weights, "branch_errors.png": plot_branch_errors,
-           "sensitivity.png": plot_sensitivity, "sweep.png": plot_sweep}  # fmt: skip
+           "sensitivity.png": plot_sensitivity, "sweep.png": plot_sweep, "physics.png": plot_physics}  # fmt: skip
+
+
+def figure_names(arrays) -> list:
+    """The figures ``write_figures`` draws for these arrays (physics.png only when the model's
+    physics cues are in them)."""
+    return [n for n in FIGURES if n != "physics.png" or "phys_residual" in arrays]
 
 
 def write_figures(arrays, out_dir, title: str = "") -> list:
-    """Draw the four figures into out_dir. -> list of paths."""
+    """Draw the figures (``figure_names``) into out_dir. -> list of paths."""
     from pathlib import Path
 
     out = Path(out_dir)
-    return [fn(arrays, out / name, title) for name, fn in FIGURES.items()]
+    return [FIGURES[name](arrays, out / name, title) for name in figure_names(arrays)]

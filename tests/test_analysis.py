@@ -1,7 +1,8 @@
 """Differentiable analysis of the fusion (issue 9): gradients vs finite differences and vs the
 model's own Stage III with β, τ substituted in the parameter tree, causal windowed sensitivity,
 the β-τ sweep against a numpy gate, the ground-truth-prior counterfactual against a hand-built
-numpy recurrence, and `imuhoi analyze` end to end.
+numpy recurrence, and `imuhoi analyze` end to end (its figures, physics.png with the physics cues
+beside the gate included).
 
 One tiny model (hidden sizes 8, random init) and one 3 s synthetic sequence shared by all tests;
 the CLI test uses the same config, window and sweep grid so it reuses the compiled programs.
@@ -240,13 +241,37 @@ def test_cli_analyze_end_to_end(setup, tmp_path):
     assert res["gradients"]["d_obj_err_d_beta"] == pytest.approx(float(gb), rel=1e-5)
     assert res["gradients"]["d_obj_err_d_tau"] == pytest.approx(float(gt), rel=1e-5)
     assert res["model_obj_pos_max_abs_diff_m"] < 1e-5
-    for name in ("weights.png", "branch_errors.png", "sensitivity.png", "sweep.png"):
+    figures = ("weights.png", "branch_errors.png", "sensitivity.png", "sweep.png", "physics.png")
+    assert res["files"] == ["analysis.json", "analysis.npz", *figures]
+    for name in figures:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        with Image.open(out / name) as im:
+            im.verify()
         with Image.open(out / name) as im:
             a = np.asarray(im.convert("L"), np.float32)
             assert im.size[0] > 300 and a.std() > 5.0, name  # drawn, not blank
+    # physics.png's numbers: the cues beside the gate (DESIGN 13), summarised in the JSON
+    ph = res["physics"]
+    assert set(ph) >= {"residual", "hold", "lever_arm_len_m", "root_speed_mean_m_s", "stride_ready_share"}
+    assert set(ph["residual"]["left"]) == {"gt_contact", "no_contact"}
+    assert set(ph["root_speed_mean_m_s"]) == {"fused", "learned", "inertial", "gt"}
     with np.load(out / "analysis.npz") as z:
         assert z["sensitivity_gate"].shape == (3, WINDOW, WINDOW)
         assert z["gate_weights"].shape == (90, 3)
+        for key, shape in (("phys_residual", (90, 2)), ("phys_hold", (90, 2)), ("phys_lever_arm", (90, 2, 3)),
+                           ("phys_lever_arm_len", (90, 2)), ("contact_prob", (90, 2)), ("offset_len_gt", (90, 2)),
+                           ("phys_root_vel", (90, 3)), ("root_vel", (90, 3)), ("root_vel_learned", (90, 3)),
+                           ("root_vel_gt", (90, 3))):  # fmt: skip
+            assert z[key].shape == shape and np.isfinite(z[key]).all(), key
+        np.testing.assert_allclose(z["phys_lever_arm_len"], np.linalg.norm(z["phys_lever_arm"], axis=-1), atol=1e-6)
+        # the true lever arm |R_O^T (p_O - p_wrist)| from the sequence itself (obj_ref_offset 0 or absent)
+        sq = setup["seq"]
+        ref = np.zeros(3) if sq.obj_ref_offset is None else np.asarray(sq.obj_ref_offset)
+        p_imu = sq.obj_pos - np.einsum("tij,j->ti", sq.obj_rot, ref)
+        for s, j in enumerate((20, 21)):
+            r = np.einsum("tji,tj->ti", sq.obj_imu_ori, p_imu - sq.joints[:, j])
+            np.testing.assert_allclose(z["offset_len_gt"][:, s], np.linalg.norm(r, axis=-1), atol=1e-5)
+        np.testing.assert_allclose(z["root_vel_gt"][1:-1], (sq.root[2:] - sq.root[:-2]) * 15.0, atol=1e-4)
     assert cli.main(["analyze", "--config", str(cfg_path), "--input", str(tmp_path / "nope.npz"),
                      "--out", str(out)]) == 2  # fmt: skip
 
@@ -258,5 +283,7 @@ def test_analyze_without_contact_labels(setup, tmp_path):
     assert "gt_prior" not in res["counterfactuals"]["obj_err_cm"] and "contact_gt" not in arrays
     assert res["counterfactuals"]["obj_err_cm"]["fusion"] == pytest.approx(res["obj_err_cm"], rel=1e-5)
     paths = analysis.write_figures(arrays, tmp_path)
-    assert [p.name for p in paths] == ["weights.png", "branch_errors.png", "sensitivity.png", "sweep.png"]
+    assert [p.name for p in paths] == ["weights.png", "branch_errors.png", "sensitivity.png", "sweep.png",
+                                       "physics.png"]  # fmt: skip
     assert all(p.stat().st_size > 10_000 for p in paths)
+    assert set(res["physics"]["residual"]["left"]) == {"all"} and "offset_len_gt" in arrays

@@ -2,8 +2,9 @@
 
 Writes into --out: ``analysis.json`` (gradients of Obj Err w.r.t. β and τ, sensitivity summaries,
 the β-τ sweep, counterfactual Obj Errs), ``analysis.npz`` (the arrays: full window blocks of the
-sensitivity maps, gate weights, per-frame errors), and four figures ``weights.png``,
-``branch_errors.png``, ``sensitivity.png``, ``sweep.png``. See docs/analysis.md.
+sensitivity maps, gate weights, per-frame errors, the physics cues), and five figures ``weights.png``,
+``branch_errors.png``, ``sensitivity.png``, ``sweep.png``, ``physics.png`` (the model's physics cues
+beside the gate, DESIGN 13). ``analysis.json["files"]`` lists what was written. See docs/analysis.md.
 """
 
 HELP = ("differentiable analysis of the contact-gated fusion: dObjErr/d(beta,tau), sensitivity maps, sweep, "
@@ -134,13 +135,14 @@ def main(args) -> int:
     results = {"input": str(args.input), "sequence": seq.name, "object": seq.object, "activity": seq.activity,
                "weights": None if random_init else str(args.weights), "random_init": random_init,
                **results}  # fmt: skip
+    written = ["analysis.json", "analysis.npz"] + ([] if args.no_figures else analysis.figure_names(arrays))
+    results["files"] = written
     (out / "analysis.json").write_text(json.dumps(results, indent=2) + "\n")
     np.savez_compressed(out / "analysis.npz", **arrays)
-    written = ["analysis.json", "analysis.npz"]
     if not args.no_figures:
         bar.set_postfix_str("figures")
         title = f"{seq.name} ({seq.object} {seq.activity})" + (" - RANDOM weights" if random_init else "")
-        written += [p.name for p in analysis.write_figures(arrays, out, title)]
+        analysis.write_figures(arrays, out, title)
         bar.update(1)
     bar.close()
     cf = results["counterfactuals"]["obj_err_cm"]
