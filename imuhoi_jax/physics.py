@@ -40,7 +40,7 @@ at each rest (a soft one too: below ``ZUPT_ACC_SOFT`` while the integrated speed
 ``ZUPT_ACC``; the swing's first and last soft frames are lost, -4 % of a clean minimum-jerk step,
 tests/test_physics.py); the velocity left at a rest (the swing's drift) is taken out as a displacement
 of half of it times the swing's duration, booked at the rest frame (the causal twin of removing a
-linear drift over the swing). Over each step the root travels as far as the mean of the two feet,
+linear drift over the swing; all of it on a foot's first swing, whose start S0 may not know). Over each step the root travels as far as the mean of the two feet,
 so ``root_vel`` is that mean's horizontal part (y = 0: the vertical stays with the learned
 branches); ``stride_ready`` is 1 once both feet have rested since frame 0 (before that a foot's
 velocity is only as good as S0's). No gait is learned: its path ratio does not depend on who
@@ -209,8 +209,11 @@ def phys_update(fps: float, state: PhysState, imu_acc, imu_ori, obj_acc, obj_ori
     still_count = jnp.where(quiet, state.still_count + 1.0, 0.0)
     at_rest = still_count >= ZUPT_FRAMES
     onset = still_count == ZUPT_FRAMES
-    # the velocity left at a rest is the swing's drift, booked as such (velocity x frames)
-    booked = jnp.where(onset[:, None], -0.5 * v_pred * state.swing[:, None], 0.0)
+    # the velocity left at a rest is the swing's drift, booked as such (velocity x frames): half of
+    # it (a drift growing linearly over the swing), all of it on a foot's first swing (S0's velocity
+    # may be wrong, e.g. zero in a window cut from a walk: then the error is a constant offset)
+    share = jnp.where(state.rested > 0, 0.5, 1.0)
+    booked = jnp.where(onset[:, None], -(share * state.swing)[:, None] * v_pred, 0.0)
     foot_vel = jnp.where(at_rest[:, None], 0.0, v_pred)
     swing = jnp.where(at_rest, 0.0, state.swing + 1.0)
     out_vel = foot_vel + booked

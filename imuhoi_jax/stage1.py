@@ -59,8 +59,12 @@ def init_params(key, cfg):
 
 
 def fixed_params(cfg):
-    """The non-random leaves: contact temperature T and the stationarity-gate scalars."""
+    """The non-random leaves: contact temperature T and the stationarity-gate scalars; with
+    ``cfg.phys_contact`` the weights (κ_hold, κ_which) of the direct physics term of the contact
+    logits (``physics_logits``; zero at init: the head's own logits)."""
+    extra = {"phys_weight": jnp.zeros((2,), jnp.float32)} if cfg.phys_contact else {}
     return {
+        **extra,
         "temperature": jnp.asarray(1.0, jnp.float32),
         "stationarity": {
             "acc_threshold": jnp.asarray(cfg.stationarity_acc, jnp.float32),
@@ -112,6 +116,13 @@ def stationarity_step(s, hist):
     return g, hist
 
 
+def physics_logits(w, hold):
+    """The direct physics term of the contact logits: κ_hold h_s + κ_which (h_s - h_other) from the
+    rigid-body hold scores h (..., 2) (``physics``: which forearm the object moves with, whatever
+    the grasp or the mount); w (2,) = (κ_hold, κ_which). -> (..., 2)."""
+    return w[0] * hold + w[1] * (hold - hold[..., ::-1])
+
+
 def contact_prior(prob):
     """Paper Eq. (3): π = [p_L, p_R, 1 - max(p_L, p_R)]. prob (..., 2) -> (..., 3)."""
     return jnp.concatenate([prob, 1.0 - jnp.max(prob, -1, keepdims=True)], -1)
@@ -122,7 +133,8 @@ def apply(p, cfg, x, states, step: bool, still_hist=None, phys=None):
     """Stage I on a sequence (x fields (T, ...), ``step=False``) or one frame (``step=True``,
     ``still_hist`` (W-1,) required). x: ``inputs.Inputs`` (or a frame's worth of its fields).
     phys: the ``physics`` cues of the same frames (needed with ``cfg.phys_contact``: the contact
-    head reads ``physics.contact_features`` as 10 more inputs).
+    head reads ``physics.contact_features`` as 10 more inputs, and its logits get
+    ``physics_logits`` of the hold scores).
 
     -> (out dict, states, still_hist). out: hand_vel (..., 2, 3), obj_vel_raw / obj_vel (..., 3),
     stillness / stationarity (...,), contact_logits_raw (..., 2), moving_logit (...,) (zero when
@@ -150,6 +162,8 @@ def apply(p, cfg, x, states, step: bool, still_hist=None, phys=None):
         c_in = jnp.concatenate([c_in, physics.contact_features(phys)], -1)
     logits, st_c = rnn_apply(p["contact"], c_in, states["contact"], step, unroll, hoist)
     raw = logits[..., :2]
+    if cfg.phys_contact:
+        raw = raw + physics_logits(p["phys_weight"], phys["hold"])
     moving = logits[..., 2] if cfg.contact_moving_logit else jnp.zeros_like(raw[..., 0])
     eff = raw / jnp.maximum(p["temperature"], 1e-3) if cfg.use_temperature else raw
     if cfg.use_stationarity_gate:

@@ -645,7 +645,7 @@ def _train_only(labels, paths):
 
 
 # leaves a warm start may lack (new fixed parameters of a switch; they keep their initial values)
-WARM_START_NEW_LEAVES = ("inertial_weight",)
+WARM_START_NEW_LEAVES = ("inertial_weight", "phys_weight")
 
 
 def _warm_start(target, src, where: str):
