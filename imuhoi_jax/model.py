@@ -277,8 +277,8 @@ class Outputs:
     hand-set hold score; phys_lever_arm (2, 3) latched lever arm (object frame, m);
     phys_foot_vel (2, 3) zero-velocity-integrated ankle velocities, phys_foot_still (2,) 1.0 at
     rest; phys_root_vel (3,) the inertial stride's root velocity (world, y = 0); phys_stride_ready
-    () 1.0 once both feet rested; root_vel_learned
-    (3,) the root velocity before the inertial fusion (= root_vel unless ``cfg.phys_root``).
+    () 1.0 once both feet rested; root_vel_learned (3,) the root velocity before the inertial
+    fusion (= root_vel unless ``cfg.phys_root``).
     invalid_frame () bool: some sensor's sample was invalid and held.
     """
 
@@ -343,8 +343,9 @@ _S2_POSE_KEYS = ("pose", "global_rot", "joints_rel", "reduced_pose_6d", "joint_v
 
 def _outputs(s1, s2, s3, root, invalid, phys):
     kw = {f"phys_{k}": phys[k] for k in physics.CUE_KEYS if k != "lever_info"}
-    kw.update({k: s1[k] for k in ("hand_vel", "obj_vel_raw", "obj_vel", "stillness", "stationarity", "contact_logits_raw",
-                             "moving_logit", "contact_logits", "contact_prob", "contact_prior")})  # fmt: skip
+    kw.update({k: s1[k] for k in ("hand_vel", "obj_vel_raw", "obj_vel", "stillness", "stationarity",
+                                  "contact_logits_raw", "moving_logit", "contact_logits", "contact_prob",
+                                  "contact_prior")})  # fmt: skip
     kw.update({k: v for k, v in s2.items() if k != "context"})
     kw.update(s3)
     joints = s2["joints_rel"] + root[..., None, :]

@@ -58,6 +58,7 @@ from flax import struct
 from . import geometry
 
 N_DIFF = 4  # the second difference of imu.synthesize_acceleration (DESIGN 3)
+FIT_AVG = 8  # frames: the rigid relation is fitted on K-frame means of both sides
 FIT_TAU_S = 0.5  # forgetting time of the per-frame rigid fit and of the energies
 LATCH_TAU_S = 4.0  # forgetting time of the latched lever arm while the hold lasts
 ACC_EPS = 0.25  # (m/s²)² per frame: the energy floor of the residual's normaliser
@@ -80,8 +81,8 @@ FOREARM_IMUS = (4, 5)
 class PhysState:
     """The cues' recursive state (unbatched; vmap for a batch). Histories newest first.
 
-    obj_ori_hist (2n, 3, 3) R_O(t-1 .. t-2n); obj_acc_hist (n, 3), arm_acc_hist (n, 2, 3) a(t-1 ..
-    t-n); prev_arm_ori (2, 3, 3); fit_M (3, 3), fit_b (2, 3), fit_dd (2,) the forgotten rigid fit;
+    obj_ori_hist (2n+K-1, 3, 3) R_O(t-1 ..); obj_acc_hist (n+K-1, 3), arm_acc_hist (n+K-1, 2, 3)
+    a(t-1 ..) (K = ``FIT_AVG``); prev_arm_ori (2, 3, 3); fit_M (3, 3), fit_b (2, 3), fit_dd (2,) the forgotten rigid fit;
     energy_arm (2,), energy_obj (); gyro_rel (2,), gyro_sum (2,); latch_M (2, 3, 3), latch_b (2, 3);
     foot_vel (2, 3) m/s; still_count (2,) frames; swing (2,) frames since the last rest; rested
     (2,) 1.0 once the foot rested; t () int32.
@@ -118,7 +119,8 @@ def init_state(foot_vel=None) -> PhysState:
     z = lambda *s: jnp.zeros(s, jnp.float32)  # noqa: E731
     eye = jnp.eye(3, dtype=jnp.float32)
     return PhysState(
-        obj_ori_hist=jnp.tile(eye, (2 * N_DIFF, 1, 1)), obj_acc_hist=z(N_DIFF, 3), arm_acc_hist=z(N_DIFF, 2, 3),
+        obj_ori_hist=jnp.tile(eye, (2 * N_DIFF + FIT_AVG - 1, 1, 1)), obj_acc_hist=z(N_DIFF + FIT_AVG - 1, 3),
+        arm_acc_hist=z(N_DIFF + FIT_AVG - 1, 2, 3),
         prev_arm_ori=jnp.tile(eye, (2, 1, 1)), fit_M=z(3, 3), fit_b=z(2, 3), fit_dd=z(2), energy_arm=z(2),
         energy_obj=z(), gyro_rel=z(2), gyro_sum=z(2), latch_M=z(2, 3, 3), latch_b=z(2, 3),
         foot_vel=z(2, 3) if foot_vel is None else jnp.asarray(foot_vel, jnp.float32),
@@ -163,9 +165,16 @@ def phys_update(fps: float, state: PhysState, imu_acc, imu_ori, obj_acc, obj_ori
     oah = jnp.where(first, jnp.broadcast_to(obj_acc, state.obj_acc_hist.shape), state.obj_acc_hist)
     prev_arm = jnp.where(first, arm_ori, state.prev_arm_ori)
     # ---- the rigid fit of frame t - n: G = R̈_O, d_s = a_O - a_W,s
-    ready = (state.t >= 2 * n).astype(f32)  # the first 2n frames have no second difference yet
-    G = (obj_ori + oh[2 * n - 1] - 2.0 * oh[n - 1]) * (ready * fps**2 / n**2)
-    a_o, a_w = oah[n - 1] * ready, ah[n - 1] * ready
+    # both sides of the relation averaged over the last K frames (it is linear in R_O and in the
+    # accelerations, so it stays exact): the white orientation noise of the second difference
+    # mostly cancels in the box sums, and it would otherwise inflate M and shrink r̂
+    K = FIT_AVG
+    R = jnp.concatenate([obj_ori[None], oh], 0)  # R_O(t), R_O(t-1), ...
+    ready = (state.t >= 2 * n + K - 1).astype(f32)  # no second difference before that
+    G = (jnp.mean(R[:K], 0) + jnp.mean(R[2 * n : 2 * n + K], 0) - 2.0 * jnp.mean(R[n : n + K], 0)) * (
+        ready * fps**2 / n**2)  # fmt: skip
+    a_o = jnp.mean(oah[n - 1 : n - 1 + K], 0) * ready
+    a_w = jnp.mean(ah[n - 1 : n - 1 + K], 0) * ready
     d = a_o[None, :] - a_w  # (2, 3)
     Gt_d = jnp.einsum("ji,sj->si", G, d)  # Gᵀ d, object frame
     fit_M = lam * state.fit_M + G.T @ G

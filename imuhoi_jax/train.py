@@ -116,7 +116,8 @@ class TrainConfig:
     ``compose.ComposeConfig`` dict, and libraries, the real-motion libraries by path
     (``realmotion.resolve_libraries``; default the shipped CMU one) with optional library_shares,
     and motion_augment, keyword arguments of ``realmotion.augment`` for the real training clips).
-    model: overrides of ``model.ModelConfig`` fields. stages: {"1"|"2"|"3"|"joint": StageConfig} (a stage left out does not run).
+    model: overrides of ``model.ModelConfig`` fields. stages: {"1"|"2"|"3"|"joint": StageConfig}
+    (a stage left out does not run).
     augment: ``imu.NoiseConfig`` fields of the training noise (applied inside the jitted step).
     switches of the paper-only Stage I items: use_focal, use_integral, fit_temperature
     (use_stationarity_gate lives in the model config).

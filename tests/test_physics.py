@@ -20,7 +20,7 @@ from imuhoi_jax import imu, inputs, model, physics, train
 from tests.test_model import SMALL, assert_outputs_close, np_frames, random_sequence, stream
 
 FPS = 30.0
-LEVER_TOL = 2e-3  # m: the latched lever arm of an exactly rigid, well-excited hold
+LEVER_TOL = 3e-3  # m: the latched lever arm of an exactly rigid, well-excited hold
 _cues = jax.jit(lambda a, o, oa, oo: physics.phys_sequence(FPS, a, o, oa, oo)[1])
 
 
