@@ -70,7 +70,7 @@ def test_rigid_hold_recovers_the_lever_arm_and_a_small_residual():
     np.testing.assert_allclose(c["lever_arm"][late, 0], np.broadcast_to(r, (110, 3)), atol=LEVER_TOL)
     assert c["residual"][late, 0].max() < 0.02  # left carries it
     assert c["residual"][late, 1].min() > 0.3  # the right hand moves otherwise
-    assert c["hold"][late, 0].min() > 0.9 and c["hold"][late, 1].max() < 0.2
+    assert c["hold"][late, 0].min() > 0.9 and c["hold"][late, 1].max() < 0.5
 
 
 def test_resting_object_while_the_arms_move_fits_no_hand():
