@@ -277,8 +277,9 @@ class Outputs:
     hand-set hold score; phys_lever_arm (2, 3) latched lever arm (object frame, m);
     phys_foot_vel (2, 3) zero-velocity-integrated ankle velocities, phys_foot_still (2,) 1.0 at
     rest; phys_root_vel (3,) the inertial stride's root velocity (world, y = 0); phys_stride_ready
-    () 1.0 once both feet rested; root_vel_learned (3,) the root velocity before the inertial
-    fusion (= root_vel unless ``cfg.phys_root``).
+    () 1.0 once both feet rested; phys_walking () 1.0 in a gait (what the inertial fusion acts
+    on); root_vel_learned (3,) the root velocity before the inertial fusion (= root_vel unless
+    ``cfg.phys_root``).
     invalid_frame () bool: some sensor's sample was invalid and held.
     """
 
@@ -328,6 +329,7 @@ class Outputs:
     phys_foot_still: jax.Array
     phys_root_vel: jax.Array
     phys_stride_ready: jax.Array
+    phys_walking: jax.Array
     root_vel_learned: jax.Array
     invalid_frame: jax.Array
 
@@ -399,7 +401,7 @@ def run_stage2(params, cfg: ModelConfig, x: Inputs, init: InitState, phys=None):
     if cfg.phys_root:
         phys = run_physics(cfg, x, init) if phys is None else phys
         tr["root_vel"] = stage2.inertial_sequence(p2["inertial_weight"], tr["root_vel"], phys["root_vel"],
-                                                  phys["stride_ready"])  # fmt: skip
+                                                  phys["walking"])  # fmt: skip
     root = stage2.integrate_root(cfg, init.root, tr["root_vel"], pose_out["joints_rel"])
     return {**pose_out, **tr}, root
 
@@ -517,7 +519,7 @@ def step(params, cfg: ModelConfig, carry: Carry, frame: Frame):
     inertial_buf = carry.inertial_buf
     if cfg.phys_root:
         tr["root_vel"], inertial_buf = stage2.inertial_blend(p2["inertial_weight"], tr["root_vel"], phys["root_vel"],
-                                                             phys["stride_ready"], inertial_buf)  # fmt: skip
+                                                             phys["walking"], inertial_buf)  # fmt: skip
     root = stage2.root_update(cfg, carry.root, tr["root_vel"], jr)
     wrist_rel = jr[stage1.HAND_JOINTS, :]
     s3, st3 = stage3.heads_apply(params["stage3"], cfg, x, s1, wrist_rel, wrist_rel + root, st["stage3"], True, head,

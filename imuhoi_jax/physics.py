@@ -43,7 +43,9 @@ of half of it times the swing's duration, booked at the rest frame (the causal t
 linear drift over the swing; all of it on a foot's first swing, whose start S0 may not know). Over each step the root travels as far as the mean of the two feet,
 so ``root_vel`` is that mean's horizontal part (y = 0: the vertical stays with the learned
 branches); ``stride_ready`` is 1 once both feet have rested since frame 0 (before that a foot's
-velocity is only as good as S0's). No gait is learned: its path ratio does not depend on who
+velocity is only as good as S0's), ``walking`` while both feet rested and moved within the last
+``GAIT_WINDOW`` frames (standing, swaying or squatting, the pelvis moves over still feet and the
+feet's mean says nothing about it). No gait is learned: its path ratio does not depend on who
 walks.
 """
 
@@ -71,6 +73,7 @@ ZUPT_ACC = 1.0  # m/s²: a foot at rest reads less than this
 ZUPT_FRAMES = 2  # ... for this many frames
 ZUPT_ACC_SOFT = 2.5  # m/s²: ... or less than this while its integrated speed is under ZUPT_SPEED
 ZUPT_SPEED = 0.5  # m/s
+GAIT_WINDOW = 36  # frames: a gait is a rest and a swing of each foot within this many frames
 MAX_SWING_S = 1.5  # a swing longer than this is no step: its velocity decays
 LOWER_LEG_IMUS = (1, 2)
 ANKLE_JOINTS = (7, 8)  # where the lower-leg IMUs' acceleration is read (the joints they are synthesised at)
@@ -85,7 +88,8 @@ class PhysState:
     a(t-1 ..) (K = ``FIT_AVG``); prev_arm_ori (2, 3, 3); fit_M (3, 3), fit_b (2, 3), fit_dd (2,) the forgotten rigid fit;
     energy_arm (2,), energy_obj (); gyro_rel (2,), gyro_sum (2,); latch_M (2, 3, 3), latch_b (2, 3);
     foot_vel (2, 3) m/s; still_count (2,) frames; swing (2,) frames since the last rest; rested
-    (2,) 1.0 once the foot rested; t () int32.
+    (2,) 1.0 once the foot rested; since_rest, since_swing (2,) frames since the foot last rested /
+    moved; t () int32.
     """
 
     obj_ori_hist: jax.Array
@@ -105,12 +109,14 @@ class PhysState:
     still_count: jax.Array
     swing: jax.Array
     rested: jax.Array
+    since_rest: jax.Array
+    since_swing: jax.Array
     t: jax.Array
 
 
 # the per-frame cues (``phys_update``'s second output; ``model.Outputs`` names them ``phys_<key>``)
 CUE_KEYS = ("residual", "excitation", "obj_excitation", "rel_gyro", "hold", "lever_arm", "lever_info",
-            "foot_vel", "foot_still", "root_vel", "stride_ready")  # fmt: skip
+            "foot_vel", "foot_still", "root_vel", "stride_ready", "walking")  # fmt: skip
 
 
 def init_state(foot_vel=None) -> PhysState:
@@ -124,7 +130,8 @@ def init_state(foot_vel=None) -> PhysState:
         prev_arm_ori=jnp.tile(eye, (2, 1, 1)), fit_M=z(3, 3), fit_b=z(2, 3), fit_dd=z(2), energy_arm=z(2),
         energy_obj=z(), gyro_rel=z(2), gyro_sum=z(2), latch_M=z(2, 3, 3), latch_b=z(2, 3),
         foot_vel=z(2, 3) if foot_vel is None else jnp.asarray(foot_vel, jnp.float32),
-        still_count=z(2), swing=z(2), rested=z(2), t=jnp.zeros((), jnp.int32),
+        still_count=z(2), swing=z(2), rested=z(2), since_rest=jnp.full((2,), 1e3, jnp.float32),
+        since_swing=jnp.full((2,), 1e3, jnp.float32), t=jnp.zeros((), jnp.int32),
     )  # fmt: skip
 
 
@@ -151,7 +158,8 @@ def phys_update(fps: float, state: PhysState, imu_acc, imu_ori, obj_acc, obj_ori
     -> (state, cues): residual (2,) ρ per hand (L, R); excitation (2,) of each forearm;
     obj_excitation (); rel_gyro (2,); hold (2,) in (0, 1); lever_arm (2, 3) r̂ object frame, m;
     lever_info (2, 3, 3) M; foot_vel (2, 3) world m/s (after the drift booking); foot_still (2,)
-    1.0 at rest; root_vel (3,) world m/s, y = 0; stride_ready () 1.0 once both feet rested.
+    1.0 at rest; root_vel (3,) world m/s, y = 0; stride_ready () 1.0 once both feet rested;
+    walking () 1.0 while both feet rested and moved within the last ``GAIT_WINDOW`` frames.
     """
     f32 = jnp.float32
     n = N_DIFF
@@ -228,16 +236,20 @@ def phys_update(fps: float, state: PhysState, imu_acc, imu_ori, obj_acc, obj_ori
     out_vel = foot_vel + booked
     root_vel = jnp.mean(out_vel, 0) * jnp.array([1.0, 0.0, 1.0], f32)
     rested = jnp.maximum(state.rested, at_rest.astype(f32))
+    since_rest = jnp.where(at_rest, 0.0, state.since_rest + 1.0)
+    since_swing = jnp.where(at_rest, state.since_swing + 1.0, 0.0)
+    walking = jnp.all((since_rest < GAIT_WINDOW) & (since_swing < GAIT_WINDOW)).astype(f32)
     new = PhysState(
         obj_ori_hist=_push(oh, obj_ori), obj_acc_hist=_push(oah, obj_acc), arm_acc_hist=_push(ah, arm_acc),
         prev_arm_ori=arm_ori, fit_M=fit_M, fit_b=fit_b, fit_dd=fit_dd, energy_arm=energy_arm,
         energy_obj=energy_obj, gyro_rel=gyro_rel, gyro_sum=gyro_sum, latch_M=latch_M, latch_b=latch_b,
-        foot_vel=foot_vel, still_count=still_count, swing=swing, rested=rested, t=state.t + 1,
+        foot_vel=foot_vel, still_count=still_count, swing=swing, rested=rested,
+        since_rest=since_rest, since_swing=since_swing, t=state.t + 1,
     )  # fmt: skip
     cues = {"residual": residual, "excitation": excitation, "obj_excitation": obj_excitation,
             "rel_gyro": rel_gyro, "hold": hold, "lever_arm": lever, "lever_info": latch_M,
             "foot_vel": out_vel, "foot_still": at_rest.astype(f32), "root_vel": root_vel,
-            "stride_ready": jnp.min(rested)}  # fmt: skip
+            "stride_ready": jnp.min(rested), "walking": walking}  # fmt: skip
     return new, jax.tree.map(jax.lax.stop_gradient, cues)
 
 

@@ -211,7 +211,7 @@ def translation_apply(p, cfg, x, pose_out, prev_joints_rel, states, step: bool):
     return out, {"foot_contact": st_f, "trunk_vel": st_t}
 
 
-INERTIAL_WINDOW = 16  # frames (about one step): the inertial fusion corrects the root's mean over these
+INERTIAL_WINDOW = 30  # frames (about a gait cycle): the inertial fusion corrects the root's mean over these
 
 
 def inertial_blend(lam, root_vel, phys_root_vel, ready, buf):
@@ -219,7 +219,7 @@ def inertial_blend(lam, root_vel, phys_root_vel, ready, buf):
     keeps its within-step shape and its mean over the last ``INERTIAL_WINDOW`` frames moves towards
     the inertial stride's (``physics`` ``root_vel``) by the learned weight λ (0 at init: the learned
     root): v = v_learned + λ mean_W(ready (v_inertial - v_learned)), horizontal (x, z) only.
-    lam (); root_vel, phys_root_vel (3,); ready () ``physics`` ``stride_ready``; buf (W, 3) the
+    lam (); root_vel, phys_root_vel (3,); ready () ``physics`` ``walking``; buf (W, 3) the
     gated differences of the previous W frames, newest first. -> (v (3,), buf)."""
     diff = ready * (phys_root_vel - root_vel) * jnp.array([1.0, 0.0, 1.0], root_vel.dtype)
     buf = jnp.concatenate([diff[None], buf[:-1]], 0)
