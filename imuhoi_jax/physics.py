@@ -237,7 +237,8 @@ def phys_update(fps: float, state: PhysState, imu_acc, imu_ori, obj_acc, obj_ori
     root_vel = jnp.mean(out_vel, 0) * jnp.array([1.0, 0.0, 1.0], f32)
     rested = jnp.maximum(state.rested, at_rest.astype(f32))
     since_rest = jnp.where(at_rest, 0.0, state.since_rest + 1.0)
-    since_swing = jnp.where(at_rest, state.since_swing + 1.0, 0.0)
+    swinging = geometry.safe_norm(foot_vel) > ZUPT_SPEED  # a swing moves: not just a frame between rests
+    since_swing = jnp.where(swinging, 0.0, state.since_swing + 1.0)
     walking = jnp.all((since_rest < GAIT_WINDOW) & (since_swing < GAIT_WINDOW)).astype(f32)
     new = PhysState(
         obj_ori_hist=_push(oh, obj_ori), obj_acc_hist=_push(oah, obj_acc), arm_acc_hist=_push(ah, arm_acc),

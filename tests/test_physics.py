@@ -131,6 +131,10 @@ def test_zero_velocity_integration_walks_the_feet_distance():
     assert np.abs(c["root_vel"][:, 1]).max() == 0.0  # the vertical stays with the learned branches
     first_rest = max(int(np.argmax(c["foot_still"][:, f] > 0)) for f in range(2))
     assert c["stride_ready"][:first_rest].max() == 0.0 and c["stride_ready"][first_rest:].min() == 1.0
+    assert c["walking"][first_rest + physics.GAIT_WINDOW :].min() == 1.0  # every foot rests and swings
+    # standing still on both feet is no gait: the inertial fusion leaves the learned root alone
+    still = {k: np.asarray(v) for k, v in _cues(np.zeros_like(acc), ori, np.zeros((T, 3), np.float32), ori[:, 0]).items()}
+    assert still["walking"].max() == 0.0 and np.abs(still["root_vel"]).max() == 0.0
 
 
 # ------------------------------------------------------------------------ in the model
