@@ -6,12 +6,14 @@
         --ablation "v4-cmu, no lever arm=runs/v4cmu/weights:phys_fk_offset=false"
 
 Each weights folder (or shipped name) and each ablation (``LABEL=WEIGHTS:FIELD=JSON[,FIELD=JSON]``:
-the weights with model-config fields changed, switches that need no training) is evaluated with
+the weights with model-config fields changed, switches that need no training, or a parameter
+leaf set, ``params.stage2.inertial_weight=0.5``) is evaluated with
 ``imuhoi_jax.evaluate`` (both protocols, all three heads) on the sets of
 ``experiments/make_test_sets.py`` that exist under ``--runs``. Writes ``<out>/<label>/<set>.json``
-(the ``imuhoi eval`` JSON; an existing one is reused, so a rerun only evaluates what is new) and
-``<out>/README.md``: per set one table, a row per model: contact F1 L / R and the wrong-hand
-share, GT-root Obj Err of the three heads and HOI Err, with-root Obj / Trans Err / path ratio.
+(the ``imuhoi eval`` JSON without its per-sequence rows; an existing one is reused, so a rerun
+only evaluates what is new) and ``<out>/README.md``: per set one table, a row per model: contact
+F1 L / R and the wrong-hand share, GT-root Obj Err of the three heads and HOI Err, with-root Obj /
+HOI / Trans Err, path ratio and speed ratio per band.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import sys
 import time
 from pathlib import Path
 
+import jax.numpy as jnp
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -31,7 +35,8 @@ from imuhoi_jax import evaluate as E  # noqa: E402
 from imuhoi_jax.checkpoint import load_weights  # noqa: E402
 from imuhoi_jax.dataset import load_split  # noqa: E402
 
-SETS = ("synth-2026", "synth-2026-grasp", "real-test", "real-test-grasp", "real-test-b", "real-test-b-grasp")
+SETS = ("synth-2026", "synth-2026-grasp", "real-test", "real-test-grasp", "real-test-b", "real-test-b-grasp",
+        "bandai-val")  # fmt: skip
 
 
 def parse_model(spec: str):
@@ -59,13 +64,15 @@ def row(label, res):
              f"{f['obj_err_cm'] / min(wo['fk_only']['obj_err_cm'], wo['imu_only']['obj_err_cm']):.2f}x",
              f"{f['hoi_err_cm']:.2f}", f"{wr['fusion']['obj_err_cm']:.2f}", f"{wr['fusion']['hoi_err_cm']:.2f}",
              f"{wr['fusion']['trans_err_cm']:.2f}", f"{wr['fusion']['trans_err_1s_cm']:.2f}",
-             f"{wr['fusion']['path_ratio']:.3f}"]  # fmt: skip
+             f"{wr['fusion']['path_ratio']:.3f}",
+             " / ".join("–" if v["ratio"] is None else f"{v['ratio']:.2f}" for v in wr["fusion"]["speed_ratio_bands"].values())]  # fmt: skip
     return "| " + " | ".join(cells) + " |"
 
 
 HEADER = ("| model | contact F1 L / R | wrong hand | GT root: Obj Err fused / FK / IMU (cm) | fused / best single "
           "| GT root: HOI Err (cm) | Obj Err (cm) | HOI Err (cm) | Trans Err (cm) | Trans Err 1 s (cm) "
-          "| path ratio |\n|---|---|---|---|---|---|---|---|---|---|---|")  # fmt: skip
+          "| path ratio | speed ratio per band 0.3-0.8 / 0.8-1.1 / 1.1-1.4 / 1.4-2 / > 2 m/s "
+          "|\n|---|---|---|---|---|---|---|---|---|---|---|---|")  # fmt: skip
 
 
 def main() -> int:
@@ -82,6 +89,12 @@ def main() -> int:
     results = {}
     for label, weights, changes in models:
         params, cfg = load_weights(weights)
+        for key in [k for k in changes if k.startswith("params.")]:  # a parameter leaf, e.g. the inertial weight
+            *path, leaf = key.split(".")[1:]
+            node = params
+            for k in path:
+                node = node[k]
+            node[leaf] = jnp.asarray(changes.pop(key), node[leaf].dtype)
         cfg = dataclasses.replace(cfg, **changes)
         for name in a.sets:
             d = Path(a.runs) / name
@@ -92,7 +105,8 @@ def main() -> int:
                 results[(label, name)] = json.loads(dst.read_text())
                 continue
             t0 = time.time()
-            res = E.evaluate(params, cfg, load_split(d, "test"), progress=False)
+            res = E.evaluate(params, cfg, load_split(d, "val" if name == "bandai-val" else "test"), progress=False)
+            res.pop("per_sequence", None)  # the pooled figures only (a few KB a set)
             dst.parent.mkdir(parents=True, exist_ok=True)
             E.write_json(res, dst)
             results[(label, name)] = json.loads(dst.read_text())
