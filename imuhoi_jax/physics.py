@@ -14,8 +14,10 @@ object (IMU) frame, and its second derivative is what the two accelerometers dis
 R̈_O is taken as the same smoothed second difference the accelerations are synthesised with
 (DESIGN 3, n = ``N_DIFF``): G(t) = (R_O(t + n) + R_O(t - n) - 2 R_O(t)) fps² / n², so on
 synthesised data the relation is exact; causally it is evaluated ``N_DIFF`` frames late (G of
-frame t - n needs R_O(t)). Per hand an exponentially forgotten least-squares fit (time constant
-``FIT_TAU_S``) of r_s over d = a_O - a_W,s against G gives
+frame t - n needs R_O(t)); both sides are ``FIT_AVG``-frame means (the relation is linear, so it
+stays exact, and the white orientation noise of G mostly cancels). Per hand an exponentially
+forgotten least-squares fit (time constant ``FIT_TAU_S``) of r_s over d = a_O - a_W,s against G
+gives
 
 - ``residual`` ρ_s = E_s / (S_W,s + S_O + ε): the fit's residual energy over the two sensors'
   acceleration energies (ε = ``ACC_EPS`` per frame). ≈ 0 when the object moves rigidly with
@@ -34,16 +36,16 @@ frame t - n needs R_O(t)). Per hand an exponentially forgotten least-squares fit
 
 **Inertial stride (per foot).** Zero-velocity integration of the lower-leg IMUs' acceleration
 (at the ankle point when no body model places it): the foot counts as at rest when |a| <
-``ZUPT_ACC`` for ``ZUPT_FRAMES`` frames; its velocity integrates a between rests and is reset to 0
-at each rest (a soft one too: below ``ZUPT_ACC_SOFT`` while the integrated speed is under
-``ZUPT_SPEED``, since real ankles roll and their smoothed acceleration may never fall below
-``ZUPT_ACC``; the swing's first and last soft frames are lost, -4 % of a clean minimum-jerk step,
-tests/test_physics.py); the velocity left at a rest (the swing's drift) is taken out as a displacement
-of half of it times the swing's duration, booked at the rest frame (the causal twin of removing a
-linear drift over the swing; all of it on a foot's first swing, whose start S0 may not know). Over each step the root travels as far as the mean of the two feet,
-so ``root_vel`` is that mean's horizontal part (y = 0: the vertical stays with the learned
-branches); ``stride_ready`` is 1 once both feet have rested since frame 0 (before that a foot's
-velocity is only as good as S0's), ``walking`` while both feet rested and moved within the last
+``ZUPT_ACC`` for ``ZUPT_FRAMES`` frames, or |a| < ``ZUPT_ACC_SOFT`` while the integrated speed
+is under ``ZUPT_SPEED`` (real ankles roll, and their smoothed acceleration may never fall below
+``ZUPT_ACC``; a clean minimum-jerk step loses its first and last soft frames, 4 %,
+tests/test_physics.py). Between rests the velocity integrates a; at a rest it is reset to 0 and
+what was left of it (the swing's drift) is taken out as a displacement of half of it times the
+swing's duration, booked at the rest frame (the causal twin of removing a linear drift over the
+swing; all of it on a foot's first swing, whose start S0 may not know). Over each step the root
+travels as far as the mean of the two feet, so ``root_vel`` is that mean's horizontal part (y =
+0: the vertical stays with the learned branches); ``stride_ready`` is 1 once both feet have
+rested since frame 0, ``walking`` while both feet rested and moved within the last
 ``GAIT_WINDOW`` frames (standing, swaying or squatting, the pelvis moves over still feet and the
 feet's mean says nothing about it). No gait is learned: its path ratio does not depend on who
 walks.
