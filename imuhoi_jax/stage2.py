@@ -33,6 +33,8 @@ Translation (TransPose-style, causal):
   one on CMU 06's walks (experiments/diagnose_root.py, ``stance_oracle``). Off by default.
 - fusion weight w = (clip(max σ(foot logits), 0.5, 0.9) - 0.5) / 0.4; v_root = lerp(trunk
   (world), stance, w) = (1 - w) v_trunk + w v_stance, m/s.
+- inertial stride (``cfg.phys_root``, ``inertial_blend``): the horizontal v_root's mean over a
+  gait cycle moves towards the ``physics`` zero-velocity stride's by a learned λ, in a gait only.
 - integration r(t) = r(t-1) + v_root(t) Δt, Δt = 1 / fps, r(-1) = S0 root; floor constraint
   (``cfg.floor_constraint``): r_y(t) = max(r_y(t), floor_y - min_f J_rel,f,y(t)) over the foot
   joints [7, 8, 10, 11], applied before the next step integrates (so drift below the floor does
