@@ -303,12 +303,22 @@ def sequence_to_arrays(seq: Sequence) -> dict:
     return out
 
 
+def _mkstemp(directory, prefix: str, suffix: str = ".tmp"):
+    """``tempfile.mkstemp`` with the mode a plain ``open`` would give (0666 less the umask, e.g.
+    0644), not mkstemp's 0600: the file replaces the output, which the group may need to read."""
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=directory)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.fchmod(fd, 0o666 & ~umask)
+    return fd, tmp
+
+
 def write_npz(path, arrays: dict, compress: bool = True) -> None:
     """Write ``arrays`` as an .npz readable by ``np.load``, atomically (tmp file + os.replace) and
     byte-reproducibly (fixed zip timestamps, keys in the given order)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = _mkstemp(path.parent, f".{path.name}.")
     try:
         with os.fdopen(fd, "wb") as f:
             ctype = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
@@ -408,7 +418,7 @@ def write_manifest(directory, manifest: dict) -> Path:
     directory = Path(directory)
     _validate_manifest(manifest, str(directory / MANIFEST), directory, check_files=True)
     path = directory / MANIFEST
-    fd, tmp = tempfile.mkstemp(prefix=".manifest.", suffix=".tmp", dir=directory)
+    fd, tmp = _mkstemp(directory, ".manifest.")
     with os.fdopen(fd, "w") as f:
         json.dump(manifest, f, indent=2, sort_keys=False)
         f.write("\n")

@@ -221,3 +221,20 @@ def test_manifest_validation(tmp_path):
     data.save_sequence(data.sequence_from_arrays(_arrays(seed=9)), tmp_path / "val_0000.npz")
     with pytest.raises(ValueError, match="hash to"):
         data.load_manifest(tmp_path, verify_hash=True)
+
+
+@pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600)])
+def test_outputs_get_the_mode_a_plain_open_gives(tmp_path, umask, mode):
+    """Sequences and manifests are written through a temporary file, as readable as any other
+    output under the user's umask (a converted dataset on a shared server: 0644 under 0022)."""
+    old = os.umask(umask)
+    try:
+        data.save_sequence(data.sequence_from_arrays(_arrays(seed=1)), tmp_path / "a.npz")
+        probe = tmp_path / "probe.txt"
+        probe.write_text("x")  # what a plain open gives under this umask
+        m = _dataset(tmp_path / "set")
+        data.write_manifest(tmp_path / "set", m)
+    finally:
+        os.umask(old)
+    for p in (tmp_path / "a.npz", probe, tmp_path / "set" / "manifest.json"):
+        assert p.stat().st_mode & 0o777 == mode, p.name
