@@ -210,9 +210,10 @@ def test_missing_block_hold_and_nan(tmp_path):
     assert np.isnan(seq2.imu_ori[inside, 5]).all() and np.isfinite(seq2.imu_ori[~inside]).all()
 
 
-def _write_generic(path, seq, rate_scale=1.0):
+def _write_generic(path, seq, rate_scale=1.0, ms_digits=4):
     """The synthetic sequence as the generic CSV: ENU earth frame, raw specific force in g,
-    quaternion columns q0..q3 in x, y, z, w order, time in ms; rows interleaved by sensor."""
+    quaternion columns q0..q3 in x, y, z, w order, time in ms (``ms_digits`` decimals); rows
+    interleaved by sensor."""
     T = seq.n_frames
     R = np.concatenate([seq.imu_ori, seq.obj_imu_ori[:, None]], 1).astype(np.float64)
     a = np.concatenate([seq.imu_acc, seq.obj_imu_acc[:, None]], 1).astype(np.float64)
@@ -223,21 +224,24 @@ def _write_generic(path, seq, rate_scale=1.0):
     lines = ["# written by test_sensors", "time_ms,sensor,q0,q1,q2,q3,ax,ay,az"]
     for t in range(T):
         for s in range(7):
-            lines.append(f"{t * 1000 / 30:.4f},S{s}," + ",".join(f"{v:.9f}" for v in (*qe[t, s], *f[t, s])))
+            lines.append(f"{t * 1000 / 30:.{ms_digits}f},S{s}," + ",".join(f"{v:.9f}" for v in (*qe[t, s], *f[t, s])))
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-def test_generic_csv_round_trip(tmp_path):
+@pytest.mark.parametrize("ms_digits", [4, 0])  # whole milliseconds: 176 samples stay 176 frames (issue 31)
+def test_generic_csv_round_trip(tmp_path, ms_digits):
     seq = dataset.make_sequence(3, 2.0)
-    _write_generic(tmp_path / "rec.csv", seq)
+    _write_generic(tmp_path / "rec.csv", seq, ms_digits=ms_digits)
     m = {s: f"S{i}" for i, s in enumerate(SLOTS)}
     opts = sensors.CsvOptions(acc="raw", acc_unit="g", up="z", quat_order="xyzw")
     out, rep = sensors.import_imu("csv", tmp_path / "rec.csv", m, csv_options=opts)
     assert out.n_frames == seq.n_frames and rep["held_frames_any"] == 0
-    np.testing.assert_allclose(out.imu_ori, seq.imu_ori, atol=1e-5)
-    np.testing.assert_allclose(out.imu_acc, seq.imu_acc, atol=1e-3)  # µs time ticks next to 16 m/s² steps
-    np.testing.assert_allclose(out.obj_imu_ori, seq.obj_imu_ori, atol=1e-5)
-    np.testing.assert_allclose(out.obj_imu_acc, seq.obj_imu_acc, atol=1e-3)
+    # µs time ticks next to 16 m/s² steps; whole-ms ticks (up to 0.5 ms off) interpolate between frames
+    ori_tol, acc_tol = (1e-5, 1e-3) if ms_digits else (2e-3, 0.5)
+    np.testing.assert_allclose(out.imu_ori, seq.imu_ori, atol=ori_tol)
+    np.testing.assert_allclose(out.imu_acc, seq.imu_acc, atol=acc_tol)
+    np.testing.assert_allclose(out.obj_imu_ori, seq.obj_imu_ori, atol=ori_tol)
+    np.testing.assert_allclose(out.obj_imu_acc, seq.obj_imu_acc, atol=acc_tol)
     with pytest.raises(ValueError, match="quat-order"):
         sensors.import_imu("csv", tmp_path / "rec.csv", m, csv_options=sensors.CsvOptions(acc="raw"))
 

@@ -170,6 +170,9 @@ def _runs(flags):
     return [[int(a), int(b)] for a, b in zip(d[::2], d[1::2])]
 
 
+FRAME_TOL = 0.05  # of a frame: the timestamps' rounding the frame count tolerates
+
+
 def import_imu(fmt: str, inputs, sensor_map, fps: float = 30.0, align: str = "auto", max_gap: float | None = None,
                gravity: float = 9.81, missing: str = "hold", csv_options: CsvOptions = CsvOptions(),
                name: str = ""):  # fmt: skip
@@ -194,7 +197,10 @@ def import_imu(fmt: str, inputs, sensor_map, fps: float = 30.0, align: str = "au
         spans = {s: [round(float(t[0]), 3), round(float(t[-1]), 3)] for s, t in times.items()}
         raise ValueError(f"the recordings do not overlap in time on the device clock (spans in s: {spans}); "
                          "if the sensors were not synced, use --align start")  # fmt: skip
-    K = int(np.floor((t1 - t0) * fps + 1e-6)) + 1
+    # frames on the common range; a last frame short of the range's end by less than FRAME_TOL of a
+    # frame still counts (timestamps written in whole ms: 176 samples at 30 Hz end at 5.833 s, not
+    # 5.8333) and takes the last sample
+    K = int(np.floor((t1 - t0) * fps + FRAME_TOL)) + 1
     if K < 2:
         raise ValueError(f"the common time range is {t1 - t0:.3f} s: less than 2 frames at {fps} fps")
     grid = t0 + np.arange(K) / fps
