@@ -6,6 +6,7 @@ plain string splitting, synthetic sequences for round trips."""
 from __future__ import annotations
 
 import json
+import types
 import math
 import subprocess
 import sys
@@ -230,7 +231,10 @@ def _write_generic(path, seq, rate_scale=1.0, ms_digits=4):
 
 @pytest.mark.parametrize("ms_digits", [4, 0])  # whole milliseconds: 176 samples stay 176 frames (issue 31)
 def test_generic_csv_round_trip(tmp_path, ms_digits):
-    seq = dataset.make_sequence(3, 2.0)
+    full = dataset.make_sequence(3, 2.0)
+    k = full.n_frames - (full.n_frames - 2) % 3  # k = 2 mod 3: the last time, (k - 1) * 33.33 ms, rounds down
+    seq = types.SimpleNamespace(n_frames=k, **{f: getattr(full, f)[:k] for f in
+                                               ("imu_ori", "imu_acc", "obj_imu_ori", "obj_imu_acc")})  # fmt: skip
     _write_generic(tmp_path / "rec.csv", seq, ms_digits=ms_digits)
     m = {s: f"S{i}" for i, s in enumerate(SLOTS)}
     opts = sensors.CsvOptions(acc="raw", acc_unit="g", up="z", quat_order="xyzw")
