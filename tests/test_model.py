@@ -544,3 +544,16 @@ def test_stance_foot_vel_is_the_exact_root_velocity(setup):
     foot_v = np.diff(np.asarray(joints)[:, [10, 11]], axis=0) * fps
     expect = np.asarray(v_true)[1:] - np.where(left[1:, None], foot_v[:, 0], foot_v[:, 1])
     np.testing.assert_allclose(outs[False]["root_vel_stance"][1:], expect, atol=1e-3)
+
+
+def test_gate_contact_cap_reaches_the_model(setup, main_out):
+    """With cfg.gate_contact_cap, model.run's own gate weights are capped by its contact
+    probabilities (the switch reaches stage3.heads_apply, not only stage3.gate_weights); the same
+    z and prior as the uncapped run, so the cap is the whole difference."""
+    s = setup
+    cfg = dataclasses.replace(s["cfg"], gate_contact_cap=True)
+    out = jax.jit(model.run, static_argnums=1)(s["params"], cfg, s["x"], s["init"])
+    w0, p = np.asarray(main_out.gate_weights), np.asarray(main_out.contact_prob)
+    ref = np.concatenate([w0[:, :2] * p, 1 - (w0[:, :2] * p).sum(-1, keepdims=True)], -1)
+    np.testing.assert_allclose(np.asarray(out.gate_weights), ref, rtol=1e-5, atol=1e-6)
+    assert np.abs(ref - w0).max() > 1e-3  # the cap changes something on this sequence
