@@ -279,6 +279,10 @@ def test_cli_import_then_infer(tmp_path):
              cwd=tmp_path)  # fmt: skip
     assert r.returncode == 0, r.stderr
     rep = json.loads((tmp_path / "seq.import.json").read_text())
+    # every trim and gap fill is said on the console, in seconds (not only in the report file)
+    lf = rep["sensors"]["left_forearm"]
+    assert f"trimmed {lf['trimmed_s'][1]:.2f} s at the end" in r.stdout and lf["trimmed_s"][1] > 1.0
+    assert f"{lf['held_frames']} frames ({lf['held_frames'] / 30:.2f} s) held across gaps" in r.stdout
     seq = data.load_sequence(tmp_path / "seq.npz")  # strict schema-1 validation
     assert seq.pose is None and seq.n_frames == rep["n_frames"]
     (tmp_path / "tiny.json").write_text(json.dumps(TINY))

@@ -70,10 +70,14 @@ def main(args) -> int:
           f"{report['align']}); report {rep_path}")  # fmt: skip
     for s, r in report["sensors"].items():
         notes = [f"{k.replace('_', ' ')} {v}" for k, v in r["dropped"].items()]
+        # what was cut to the common time range, and filled across gaps, in seconds (issue 31)
+        for where, cut in zip(("start", "end"), r["trimmed_s"]):
+            if cut >= 0.5 / args.fps:
+                notes.append(f"trimmed {cut:.2f} s at the {where}")
         if r["missing_source_samples"]:
             notes.append(f"{r['missing_source_samples']} missing samples")
         if r["held_frames"]:
-            notes.append(f"{r['held_frames']} frames held across gaps")
+            notes.append(f"{r['held_frames']} frames ({r['held_frames'] / args.fps:.2f} s) held across gaps")
         print(f"  {s:16s} {Path(r['file']).name} ({r['device']}, {r['rate_hz']:.4g} Hz, {r['acc_kind']} acc)"
               + (": " + ", ".join(notes) if notes else ""))  # fmt: skip
     return 0
