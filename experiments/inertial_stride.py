@@ -24,36 +24,32 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+sys.path.insert(0, str(ROOT / "experiments"))
+
+from diagnose_fusion import pad_to_bucket  # noqa: E402
+
 from imuhoi_jax import metrics, physics  # noqa: E402
 from imuhoi_jax.dataset import load_split  # noqa: E402
 
 SETS = ("synth-2026", "real-test", "real-test-b", "bandai-val", "synth-2026-grasp", "real-test-grasp",
         "real-test-b-grasp")  # fmt: skip
-PAD = 64  # frames: sequences are padded to a multiple (causal: the padding changes no earlier frame)
-
-
-def _pad(a, n):
-    return np.concatenate([a, np.repeat(a[-1:], n - len(a), 0)], 0)
-
-
 _track = jax.jit(lambda a, o, oa, oo, v0: physics.phys_sequence(30.0, a, o, oa, oo, physics.init_state(v0))[1]["root_vel"])
 
 
 def inertial_root(seq, true_start: bool) -> np.ndarray:
     """The inertial root track (T, 3) of one sequence, from its true frame-0 root."""
     T = seq.imu_acc.shape[0]
-    n = -(-T // PAD) * PAD
     v0 = (seq.joints[1, 7:9] - seq.joints[0, 7:9]) * seq.fps if true_start else np.zeros((2, 3))
-    rv = np.asarray(_track(*(_pad(np.asarray(getattr(seq, k), np.float32), n)
-                             for k in ("imu_acc", "imu_ori", "obj_imu_acc", "obj_imu_ori")), v0.astype(np.float32)))[:T]
+    arrays = pad_to_bucket([np.asarray(getattr(seq, k), np.float32)
+                            for k in ("imu_acc", "imu_ori", "obj_imu_acc", "obj_imu_ori")], T)  # one compile a bucket
+    rv = np.asarray(_track(*arrays, v0.astype(np.float32)))[:T]
     return seq.root[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(rv[1:] / seq.fps, 0)], 0)
 
 
-def is_walk(root, hop=15, fps=30.0) -> bool:
-    r = np.asarray(root)[:, [0, 2]]
-    if len(r) <= hop:
-        return False
-    return float(np.mean(np.linalg.norm(r[hop:] - r[:-hop], axis=-1) * fps / hop >= 0.3)) >= 0.5
+def is_walk(root, fps=30.0) -> bool:
+    """At least half of the sequence's 0.5 s hops at >= 0.3 m/s (``metrics.hop_speed``)."""
+    speed, defined = (np.asarray(a) for a in metrics.hop_speed(root, fps=fps))
+    return bool(defined.any()) and float(np.mean(speed[defined] >= 0.3)) >= 0.5
 
 
 def report(seqs, true_start: bool) -> dict:

@@ -174,10 +174,7 @@ def phys_update(fps: float, state: PhysState, imu_acc, imu_ori, obj_acc, obj_ori
     ah = jnp.where(first, jnp.broadcast_to(arm_acc, state.arm_acc_hist.shape), state.arm_acc_hist)
     oah = jnp.where(first, jnp.broadcast_to(obj_acc, state.obj_acc_hist.shape), state.obj_acc_hist)
     prev_arm = jnp.where(first, arm_ori, state.prev_arm_ori)
-    # ---- the rigid fit of frame t - n: G = R̈_O, d_s = a_O - a_W,s
-    # both sides of the relation averaged over the last K frames (it is linear in R_O and in the
-    # accelerations, so it stays exact): the white orientation noise of the second difference
-    # mostly cancels in the box sums, and it would otherwise inflate M and shrink r̂
+    # ---- the rigid fit of frame t - n: G = R̈_O, d_s = a_O - a_W,s, both as K-frame means
     K = FIT_AVG
     R = jnp.concatenate([obj_ori[None], oh], 0)  # R_O(t), R_O(t-1), ...
     ready = (state.t >= 2 * n + K - 1).astype(f32)  # no second difference before that
