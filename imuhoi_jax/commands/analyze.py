@@ -9,7 +9,7 @@ beside the gate, DESIGN 13). ``analysis.json["files"]`` lists what was written. 
 
 HELP = ("differentiable analysis of the contact-gated fusion: dObjErr/d(beta,tau), sensitivity maps, sweep, "
         "counterfactuals")
-EXAMPLE = "imuhoi analyze --weights imuhoi-v2-real --input data/synth/test_0000.npz --out results/analysis"
+EXAMPLE = "imuhoi analyze --weights imuhoi-v4-cmu --input data/synth/test_0000.npz --out results/analysis"
 
 
 def _floats(text):
@@ -25,7 +25,7 @@ def _floats(text):
 
 
 def add_arguments(p):
-    p.add_argument("--weights", metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v2-real) or a weights folder (config.json + params/). Without it the model "
+    p.add_argument("--weights", metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v4-cmu) or a weights folder (config.json + params/). Without it the model "
                    "has RANDOMLY INITIALISED parameters from --config (or the default config): the analysis then "
                    "shows the machinery, not a trained fusion")  # fmt: skip
     p.add_argument("--config", metavar="FILE", help="model config JSON (ModelConfig fields, or a file with a 'model' "

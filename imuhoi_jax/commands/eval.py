@@ -4,13 +4,13 @@ optional error-vs-time curves (DESIGN sections 7 and 10; docs/metrics.md "Runnin
 from __future__ import annotations
 
 HELP = "evaluate weights on a dataset: metrics JSON + markdown table (+ per-sequence CSV, curves)"
-EXAMPLE = ("imuhoi eval --weights imuhoi-v2-real --data data/synth --split test --out results/test.json "
+EXAMPLE = ("imuhoi eval --weights imuhoi-v4-cmu --data data/synth --split test --out results/test.json "
            "--protocol both --curves results/curves.png")
 
 
 def add_arguments(p):
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--weights", metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v2-real) or a weights folder (config.json + params/)")
+    src.add_argument("--weights", metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v4-cmu) or a weights folder (config.json + params/)")
     src.add_argument("--config", help="instead of --weights: a model config (.json / .toml: ModelConfig fields, or "
                      "a training config whose 'model' table overrides the defaults); the model gets RANDOM "
                      "weights from --seed (for trying the pipeline before any training)")

@@ -8,7 +8,7 @@ orientation). ``--stream`` feeds the frames one by one through ``model.step`` (s
 """
 
 HELP = "run trained weights (a shipped name or a folder) on IMU-only input: offline or frame by frame (--stream)"
-EXAMPLE = "imuhoi infer --weights imuhoi-v2-real --input seq.npz --out pred.npz"
+EXAMPLE = "imuhoi infer --weights imuhoi-v4-cmu --input seq.npz --out pred.npz"
 
 # DESIGN section 10: the keys every prediction file has (all other Outputs fields are written too)
 REQUIRED_KEYS = ("pose", "root", "joints", "obj_pos", "obj_pos_fk_left", "obj_pos_fk_right", "obj_pos_imu",
@@ -17,7 +17,7 @@ REQUIRED_KEYS = ("pose", "root", "joints", "obj_pos", "obj_pos_fk_left", "obj_po
 
 def add_arguments(p):
     p.add_argument("--weights", metavar="NAME|DIR",
-                   help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v2-real) or a weights folder (config.json + params/). Without it the model runs with RANDOMLY INITIALISED parameters built "
+                   help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v4-cmu) or a weights folder (config.json + params/). Without it the model runs with RANDOMLY INITIALISED parameters built "
                         "from --config (or the default config): shapes and plumbing only, meaningless numbers")  # fmt: skip
     p.add_argument("--input", required=True, metavar="FILE.npz", help="schema-1 sequence (IMU keys required)")
     p.add_argument("--out", required=True, metavar="FILE.npz", help="prediction file to write")

@@ -4,12 +4,12 @@ Datagram layouts, sequencing and the output record: imuhoi_jax.stream and docs/s
 """
 
 HELP = "run the model live on UDP sensor frames (JSON or binary datagrams) and write JSON lines"
-EXAMPLE = ("imuhoi stream --weights imuhoi-v2-real --listen 127.0.0.1:9763 --calibration calib.json "
+EXAMPLE = ("imuhoi stream --weights imuhoi-v4-cmu --listen 127.0.0.1:9763 --calibration calib.json "
            "--out udp://127.0.0.1:9764")
 
 
 def add_arguments(p):
-    p.add_argument("--weights", metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v2-real) or a weights folder (config.json + params/) (without it: random "
+    p.add_argument("--weights", metavar="NAME|DIR", help="a shipped weights name (`imuhoi weights` lists them, e.g. imuhoi-v4-cmu) or a weights folder (config.json + params/) (without it: random "
                    "weights from --config, plumbing only)")  # fmt: skip
     p.add_argument("--config", metavar="FILE", help="model config JSON for random weights (no --weights)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the random weights")
