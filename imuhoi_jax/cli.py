@@ -39,6 +39,7 @@ COMMANDS = {
     "stream": (14, "run the model live on UDP sensor frames, JSON lines out"),
     "export": (14, "export a prediction as BVH motion or a Rerun recording"),
     "weights": (24, "list the shipped weights"),
+    "examples": (31, "write the example IMU exports and BVH clip that the docs use"),
 }
 
 

@@ -42,6 +42,16 @@ def test_every_package_folder_is_listed_in_pyproject():
     assert _pyproject()["tool"]["setuptools"]["package-dir"] == {"imuhoi_jax._weights": "weights"}
 
 
+def test_package_data_globs_take_every_example_file():
+    """`imuhoi examples` reads imuhoi_jax/assets/example-files from the installed package: the
+    package-data globs must match every file there (a deeper folder would be left out of the wheel)."""
+    assets = ROOT / "imuhoi_jax" / "assets"
+    globs = _pyproject()["tool"]["setuptools"]["package-data"]["imuhoi_jax.assets"]
+    matched = {p for g in globs for p in assets.glob(g) if p.is_file()}
+    files = {p for p in (assets / "example-files").rglob("*") if p.is_file() and "__pycache__" not in p.parts}
+    assert len(files) >= 10 and files - matched == set()
+
+
 def test_license_is_an_spdx_string_with_license_files():
     p = _pyproject()
     assert p["project"]["license"] == "MIT"
