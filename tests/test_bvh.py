@@ -431,7 +431,7 @@ def test_bandai_fixture_retargets_within_1cm(path):
     info = r["info"]
     assert info["skeleton"] == "bandai" and info["units"] == "cm" and info["up_axis"] == "y"
     assert info["rest"].startswith("auto: T-pose solved") and set(info["interpolated"]) == {"spine2", "left_hand", "right_hand"}
-    assert _fk_err(c, r) < FK_TOL_M
+    # its FK against the file's own: tests/test_mutation_kills.py (to 1e-6 m)
     J = r["joints"]
     assert 1.1 < J[0, 15, 1] < 1.7  # head joint of a standing adult, not a doubled skeleton
     assert abs(J[:, [7, 8, 10, 11], 1].min() - 0.02) < 0.005  # feet on the floor (2 cm sole)
@@ -470,18 +470,8 @@ def test_bandai_read_as_additive_is_refused_not_written():
         bvh.retarget(c)
 
 
-def test_rest_auto_keeps_a_zero_tpose_and_solves_otherwise():
-    off, pose, root = _smpl_motion(T=20, seed=3)
-    clip = bvh.smpl_clip(off, pose, root, 30.0)
-    ra, rz = bvh.retarget(clip, rest="auto", floor=False), bvh.retarget(clip, rest="zero", floor=False)
-    assert ra["info"]["rest"] == "auto: zero pose (a T-pose)"
-    ang = np.degrees(np.linalg.norm(_rotvec(np.swapaxes(ra["global_rot"], -1, -2) @ rz["global_rot"]), axis=-1))
-    assert ang.max() < 1.0
-    from imuhoi_jax import rest_pose
-
-    c = bvh.read_bvh(BANDAI_WALK)
-    ok, why = rest_pose.zero_pose_is_tpose(c, bvh.resolve_map(c, bvh.SKELETONS["bandai"]))
-    assert not ok and why
+# --rest auto on a zero T-pose, and the Bandai zero pose refused as one: tests/test_mutation_kills.py,
+# tests/test_rest_pose.py
 
 
 def test_rest_auto_on_cc_lands_near_the_shipped_tpose():
