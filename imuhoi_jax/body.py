@@ -6,13 +6,17 @@ Conventions (DESIGN section 1): Y up, the body faces +Z in the rest pose, its le
 pelvis rest position (FK ignores it: the root is given).
 
 Body models (SMPL / SMPL-H / SMPL-X files supplied by the user) live in ``imuhoi_jax.body_model``
-and are re-exported here as ``load_body_model`` and ``body_model_forward``.
+and are re-exported here as ``BodyModel``, ``load_body_model`` and ``body_model_forward``, with the
+SMPL mesh vertices the body IMUs sit on, ``IMU_VERTICES`` (the body model owns its mesh's ids;
+``body_model`` imports nothing from this module).
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
+
+from .body_model import IMU_VERTICES, BodyModel, body_model_forward, load_body_model  # noqa: F401  (re-exported)
 
 JOINT_NAMES = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
@@ -26,7 +30,7 @@ N_JOINTS = 24
 # DESIGN section 1
 IMU_JOINTS_ORI = (0, 4, 5, 15, 18, 19)  # bone each body IMU is strapped to
 IMU_JOINTS_POS = (0, 7, 8, 15, 20, 21)  # position source when no mesh is available
-IMU_VERTICES = (3021, 1176, 4662, 411, 1961, 5424)  # SMPL vertex ids when a body model is given
+# IMU_VERTICES (body_model): the SMPL vertex ids of the 6 body IMUs when a body model is given
 IMU_NAMES = ("pelvis", "left_lower_leg", "right_lower_leg", "head", "left_forearm", "right_forearm")
 HAND_JOINTS = (20, 21)  # left_wrist, right_wrist: the hands for HOI
 ANKLE_JOINTS = (7, 8)
@@ -106,10 +110,3 @@ def bone_lengths(offsets):
     """|offset| of joints 1..23. offsets: (..., 24, 3) -> (..., 23)."""
     return jnp.linalg.norm(jnp.asarray(offsets)[..., 1:, :], axis=-1)
 
-
-def __getattr__(name):  # lazy re-export: body_model imports this module
-    if name in ("load_body_model", "body_model_forward", "BodyModel"):
-        from . import body_model
-
-        return getattr(body_model, name)
-    raise AttributeError(name)

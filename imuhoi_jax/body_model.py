@@ -39,7 +39,6 @@ import numpy as np
 from flax import struct
 from jax import lax
 
-from .body import IMU_VERTICES
 from .geometry import axis_angle_to_matrix
 
 __all__ = [
@@ -53,11 +52,15 @@ __all__ = [
     "KIND_BY_JOINTS",
     "SMPL_N_VERTICES",
     "SMPLX_N_VERTICES",
+    "IMU_VERTICES",
 ]
 
 KIND_BY_JOINTS = {24: "smpl", 52: "smplh", 55: "smplx"}
-SMPL_N_VERTICES = 6890  # SMPL and SMPL-H share this topology (and body.IMU_VERTICES)
+SMPL_N_VERTICES = 6890  # SMPL and SMPL-H share this topology (and IMU_VERTICES)
 SMPLX_N_VERTICES = 10475
+# the SMPL-topology vertex each body IMU sits on, in body.IMU_NAMES order (DESIGN section 1);
+# re-exported as body.IMU_VERTICES
+IMU_VERTICES = (3021, 1176, 4662, 411, 1961, 5424)
 
 # SMPL joints 22/23 (left_hand / right_hand) have no counterpart in SMPL-H / SMPL-X; we take the
 # base of the middle finger (``left_middle1`` / ``right_middle1`` in smplx's joint-name lists),
