@@ -25,9 +25,10 @@ all by construction:
 All of it is numpy (``synth_motion``); a 5-10 s sequence takes 30-100 ms. See docs/synthetic-data.md.
 
 Layout: ``config`` (activities, ``SynthConfig``), ``timeline`` (per-frame control channels),
-``planner`` (``Planner``: state and sequencing) with its primitives in ``locomotion``, ``hands``,
+``planner`` (``Planner``: the state) with its primitives in ``locomotion``, ``hands``,
 ``held`` (the object picked up, carried, put down) and ``placement`` (where things are, where to
-stand), ``activities`` (one module per activity family; how to add one is written there) and
+stand), ``activities`` (one module per activity family, and ``plan_sequence``, the sequencing of
+episodes; how to add one is written there) and
 ``solve`` (channels -> joint rotations, object pose, labels).
 """
 
@@ -40,7 +41,7 @@ from ..rotations_np import quat_to_matrix
 from ..synth_motion import BodyDims, sample_body
 from .activities import (
     ACTS, act_carry_one_hand, act_carry_two_hand, act_hand_transfer, act_lift_overhead, act_push, act_reach,
-    act_stand, act_swing_tool, act_walk,
+    act_stand, act_swing_tool, act_walk, plan_sequence,
 )  # fmt: skip
 from .config import ACTIVITIES, LEG_LIMITS_SEARCH, SUPPORTS, SynthConfig, _object_fits
 from .planner import Planner
@@ -53,7 +54,8 @@ _ACTS = ACTS  # the name before the package split
 __all__ = [
     "ACTIVITIES", "ACTS", "LEG_LIMITS_SEARCH", "SLIP_MAX", "SUPPORTS", "Planner", "SynthConfig", "Timeline",
     "act_carry_one_hand", "act_carry_two_hand", "act_hand_transfer", "act_lift_overhead", "act_push",
-    "act_reach", "act_stand", "act_swing_tool", "act_walk", "generate_motion", "pelvis_height", "solve",
+    "act_reach", "act_stand", "act_swing_tool", "act_walk", "generate_motion", "pelvis_height", "plan_sequence",
+    "solve",
     "solve_legs",
 ]  # fmt: skip
 
@@ -100,7 +102,7 @@ def _generate(seed, duration_s, fps=30.0, config=None):
     P.feasible = True
     P.place_object_initially(activity)
     ok_acts = [a for a in ACTIVITIES if _object_fits(a, spec)]
-    P.sequence(activity, ok_acts, [w[ACTIVITIES.index(a)] for a in ok_acts])
+    plan_sequence(P, activity, ok_acts, [w[ACTIVITIES.index(a)] for a in ok_acts])
     out = solve(P, rng)
     sl = slice(pre, pre + T)
     names = []

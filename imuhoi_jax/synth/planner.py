@@ -1,5 +1,5 @@
-"""The planner: the body's and the object's state over one sequence, and the sequencing of
-activity episodes on it (the episodes themselves are in ``synth.activities``)."""
+"""The planner: the body's and the object's state over one sequence and the primitives that move
+it (the activity episodes built from them, and their sequencing, are in ``synth.activities``)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import numpy as np
 
 from ..objects import ObjectSpec
 from ..synth_motion import BodyDims, crouch_back, rot_axis, trunk_rotations, upper_chain
-from .activities import ACTS
 from .config import SynthConfig
 from .hands import Hands
 from .held import HeldObject
@@ -21,7 +20,8 @@ class Planner(Locomotion, Hands, HeldObject, Placement):
 
     The primitives come from the mix-ins (``Locomotion``, ``Hands``, ``HeldObject``,
     ``Placement``); an activity (``synth.activities``) is a function of the planner that appends
-    one episode from the planning cursor ``f``; ``sequence`` strings activities together."""
+    one episode from the planning cursor ``f``; ``synth.activities.plan_sequence`` strings
+    activities together."""
 
     def __init__(self, rng, cfg: SynthConfig, fps: float, n_frames: int, dims: BodyDims, spec: ObjectSpec):
         self.rng, self.cfg, self.fps, self.dims, self.spec = rng, cfg, fps, dims, spec
@@ -72,14 +72,3 @@ class Planner(Locomotion, Hands, HeldObject, Placement):
         y = self.dims.stand_height if root_y is None else root_y
         o = np.array([center[0], y, center[1]])
         return o + rot_axis(1, yaw) @ p_local
-
-    def sequence(self, first: str, activities, weights, max_episodes: int = 200):
-        """Plan episodes until the timeline is full: ``first``, then activities drawn from
-        ``activities`` (names, from ``synth.activities.ACTS``) with probability ``weights``."""
-        w = np.asarray(weights, np.float64)
-        act = first
-        guard = 0
-        while self.f < self.tl.n and guard < max_episodes:
-            ACTS[act](self)
-            act = str(self.rng.choice(activities, p=w / w.sum()))
-            guard += 1

@@ -15,6 +15,10 @@ a weight in ``SynthConfig.activity_weights``).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+import numpy as np
+
 from ..config import ACTIVITIES
 from .carry import act_carry_one_hand, act_carry_two_hand, act_hand_transfer
 from .idle import act_stand, act_walk
@@ -22,6 +26,9 @@ from .lift import act_lift_overhead
 from .push import act_push
 from .reach import act_reach
 from .swing import act_swing_tool
+
+if TYPE_CHECKING:  # annotations only: the activities depend on the planner, never the reverse
+    from ..planner import Planner
 
 ACTS = {
     "walk": act_walk, "stand": act_stand, "reach": act_reach, "carry_one_hand": act_carry_one_hand,
@@ -31,5 +38,19 @@ ACTS = {
 if tuple(ACTS) != ACTIVITIES:
     raise ImportError(f"synth.activities.ACTS {tuple(ACTS)} and synth.config.ACTIVITIES {ACTIVITIES} differ")
 
-__all__ = ["ACTS", "act_carry_one_hand", "act_carry_two_hand", "act_hand_transfer", "act_lift_overhead",
-           "act_push", "act_reach", "act_stand", "act_swing_tool", "act_walk"]
+
+
+def plan_sequence(P: Planner, first: str, activities, weights, max_episodes: int = 200):
+    """Plan episodes on ``P`` until its timeline is full: ``first``, then activities drawn from
+    ``activities`` (names in ``ACTS``) with probability ``weights`` (from ``P.rng``)."""
+    w = np.asarray(weights, np.float64)
+    act = first
+    guard = 0
+    while P.f < P.tl.n and guard < max_episodes:
+        ACTS[act](P)
+        act = str(P.rng.choice(activities, p=w / w.sum()))
+        guard += 1
+
+
+__all__ = ["ACTS", "plan_sequence", "act_carry_one_hand", "act_carry_two_hand", "act_hand_transfer",
+           "act_lift_overhead", "act_push", "act_reach", "act_stand", "act_swing_tool", "act_walk"]
