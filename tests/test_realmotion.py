@@ -166,17 +166,101 @@ def test_stride_scales_the_swing_and_the_path_keeps_the_standing_foot(library):
         np.testing.assert_allclose(R_to_aa(M.T @ s2.pose[:, jt]), f * R_to_aa(M.T @ c.pose[:, jt]), atol=1e-9)
 
 
+def _default_draws(c, rng):
+    """`augment`'s defaults replayed by hand: mirror (p 0.5), time warp (log-uniform in [0.8, 1.25]),
+    heading (uniform), a redrawn body; the same draws in the same order."""
+    if rng.random() < 0.5:
+        c = realmotion.mirror(c)
+    c = realmotion.time_warp(c, float(np.exp(rng.uniform(np.log(0.8), np.log(1.25)))))
+    c = realmotion.rotate_heading(c, float(rng.uniform(-np.pi, np.pi)))
+    return realmotion.redraw_body(c, rng)
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_augment_draws_only_what_it_uses(library, seed):
+    """Kills: drawing the reverse (or crouch / stride) number when its probability is 0. With the
+    defaults the clip and the generator's state after `augment` are those of the default draws
+    replayed by hand (a seed gives the clip it gave before the options existed); reverse_p > 0
+    takes one more number, and with reverse_p = 1 the clip is the replay's played backwards."""
+    c = library[0]
+    ref_rng = np.random.default_rng(seed)
+    ref = _default_draws(c, ref_rng)
+    rng = np.random.default_rng(seed)
+    a = realmotion.augment(c, rng)
+    assert rng.bit_generator.state == ref_rng.bit_generator.state
+    np.testing.assert_array_equal(a.root, ref.root)
+    np.testing.assert_array_equal(a.pose, ref.pose)
+    assert a.name == ref.name
+    rng = np.random.default_rng(seed)
+    r = realmotion.augment(c, rng, reverse_p=1.0)
+    ref_rng.random()  # the reverse draw
+    assert rng.bit_generator.state == ref_rng.bit_generator.state
+    np.testing.assert_array_equal(r.root, ref.root[::-1])
+    assert r.name == ref.name + "~r"
+    for p in ("crouch_p", "stride_p"):  # each its own draw (and, when it fires, its own amounts)
+        rng = np.random.default_rng(seed)
+        realmotion.augment(c, rng, **{p: 1e-9})
+        probe = np.random.default_rng(seed)
+        _default_draws(c, probe)
+        probe.random()
+        assert rng.bit_generator.state == probe.bit_generator.state, p
+
+
 def test_motion_augment_options(library):
-    rng = lambda: np.random.default_rng(11)
-    a = realmotion.augment(library[0], rng())
-    b = realmotion.augment(library[0], rng(), reverse_p=0.0, crouch_p=0.0, stride_p=0.0)  # the draws are skipped
-    np.testing.assert_array_equal(a.root, b.root)
-    names = {realmotion.augment(library[0], np.random.default_rng(s), reverse_p=0.5, crouch_p=0.5, stride_p=0.5,
-                                crouch_shank_rel=(0.0, 0.5), stride_knee_rel=(1.1, 1.3)).name for s in range(12)}
-    assert any("~r" in n for n in names) and any("~c" in n for n in names) and any("~s" in n and "/" in n for n in names)
-    assert any(re.search(r"~c\d+/\d+", n) for n in names)
+    """Each option against what it names: crouch_p = 1 with a fixed angle is `crouch` of the default
+    draws' clip, floor-aligned; stride_p = 1 with a fixed factor is `stride`; the shank / knee
+    factors come from their own draws."""
+    c = library[0]
+    rng = lambda: np.random.default_rng(11)  # noqa: E731
+    base = _default_draws(c, rng())
+    a = realmotion.augment(c, rng(), crouch_p=1.0, crouch_deg=(7.0, 7.0))
+    ref = realmotion.floor_align(realmotion.crouch(base, 7.0))
+    np.testing.assert_allclose(a.pose, ref.pose, atol=1e-12)
+    np.testing.assert_allclose(a.root, ref.root, atol=1e-12)
+    a = realmotion.augment(c, rng(), crouch_p=1.0, crouch_deg=(7.0, 7.0), crouch_shank_rel=(0.5, 0.5))
+    ref = realmotion.floor_align(realmotion.crouch(base, 7.0, shank_deg=3.5))
+    np.testing.assert_allclose(a.pose, ref.pose, atol=1e-12)
+    a = realmotion.augment(c, rng(), stride_p=1.0, stride_k=(0.8, 0.8), stride_knee_rel=(1.25, 1.25))
+    ref = realmotion.floor_align(realmotion.stride(base, 0.8, knee_k=1.0))
+    np.testing.assert_allclose(a.pose, ref.pose, atol=1e-12)
+    np.testing.assert_allclose(a.root, ref.root, atol=1e-12)
+    assert a.name == ref.name and a.name.endswith("~s0.80/1.00")
+    # off: the same generator state as the defaults
+    r1, r2 = rng(), rng()
+    realmotion.augment(c, r1)
+    realmotion.augment(c, r2, mirror_p=0.5, warp=(0.8, 1.25), reverse_p=0.0, crouch_p=0.0, stride_p=0.0)
+    assert r1.bit_generator.state == r2.bit_generator.state
     with pytest.raises(ValueError, match=r"motion_augment: unknown keys \['crouchp'\]"):
         realmotion.real_motion_fn("train", True, motion_augment={"crouchp": 1.0})
+
+
+def test_library_shares_weigh_the_libraries(monkeypatch, library):
+    """real_motion_fn's clip choice: by clip length within a library; with ``library_shares``
+    each library's clips together weigh its share (a library without clips in the split gets
+    none). Counted over 600 seeds against the binomial bound (4 sigma)."""
+    clip = max(library, key=lambda c: c.n_frames)
+    assert clip.n_frames >= 200
+    libs = {"A": [clip.replace(name="a0", pose=clip.pose[:150], root=clip.root[:150]),
+                  clip.replace(name="a1", pose=clip.pose[:50], root=clip.root[:50])],
+            "B": [clip.replace(name="b0", pose=clip.pose[:200], root=clip.root[:200])], "E": []}
+    monkeypatch.setattr(realmotion, "resolve_libraries", lambda libraries: list(libraries))
+    monkeypatch.setattr(realmotion, "load_library", lambda split, p: libs[p])
+    monkeypatch.setattr(compose, "compose", lambda c, rng, cc: c.name)  # the clip picked
+
+    def shares(names, lib_shares, n=600):
+        fn = realmotion.real_motion_fn("train", False, libraries=names, library_shares=lib_shares)
+        picks = [fn(s, 1.0, realmotion.FPS) for s in range(n)]
+        return {k: picks.count(k) / n for k in ("a0", "a1", "b0")}
+
+    def close(got, want, n=600):
+        for k, p in want.items():
+            assert abs(got[k] - p) <= 4 * np.sqrt(p * (1 - p) / n) + 1e-12, (k, got, want)
+
+    close(shares(["A", "B"], None), {"a0": 0.375, "a1": 0.125, "b0": 0.5})  # by length: 150, 50, 200
+    close(shares(["A", "B"], [0.8, 0.2]), {"a0": 0.6, "a1": 0.2, "b0": 0.2})
+    close(shares(["A", "E", "B"], [0.5, 0.3, 0.2]), {"a0": 0.375 / 0.7, "a1": 0.125 / 0.7, "b0": 0.2 / 0.7})
+    with pytest.raises(ValueError, match="library_shares: 1 shares for 2 libraries"):
+        realmotion.real_motion_fn("train", False, libraries=["A", "B"], library_shares=[1.0])
 
 
 def test_mixed_dataset_motion_augment(tmp_path):
