@@ -1,17 +1,51 @@
-"""`imuhoi weights`: the weights shipped with this install (package data, ``imuhoi_jax.shipped``).
+"""`imuhoi weights [NAME]`: the weights shipped with this install (package data, ``imuhoi_jax.shipped``).
 
-For each: its name (what ``--weights NAME`` takes in every command), folder, license (read from its
+``imuhoi weights NAME`` prints the model card of the weights ``NAME`` (a shipped name or a weights
+folder): its ``README.md``, Hugging Face layout (YAML front matter with license, datasets, metrics,
+tags; intended use, training data and recipe, evaluation tables, limitations, citation), written
+by ``experiments/model_cards.py`` from the folder's own files. Without NAME, the list. For each: its name (what ``--weights NAME`` takes in every command), folder, license (read from its
 ``LICENSE``), training data (its ``CREDITS.md``) and headline figures (its ``metrics.json``: the
 fusion head, the model's own root, on the test sets it was selected and scored on). The default,
 what ``imuhoi demo`` runs, is the newest freely usable one (``shipped.default``).
 """
 
-HELP = "list the shipped weights: name, training data, license, headline figures (--weights NAME takes these)"
-EXAMPLE = "imuhoi weights            # or: imuhoi weights --json"
+HELP = ("list the shipped weights: name, training data, license, headline figures (--weights NAME takes these); "
+        "with NAME, print that model card")
+EXAMPLE = "imuhoi weights            # or: imuhoi weights --json; imuhoi weights imuhoi-v4-cmu (its model card)"
+CARD = "README.md"
 
 
 def add_arguments(p):
-    p.add_argument("--json", action="store_true", dest="as_json", help="print the list as JSON instead")
+    p.add_argument("name", nargs="?", default=None, metavar="NAME",
+                   help="a shipped weights name (or a weights folder): print its model card (README.md)")
+    p.add_argument("--json", action="store_true", dest="as_json",
+                   help="print the list (with NAME: that weights' description and card path) as JSON instead")
+
+
+def card_path(spec):
+    """The model card of a shipped name or weights folder -> its path (CheckpointError, one line
+    naming the shipped weights, for an unknown name; naming the folder when it has no card)."""
+    from imuhoi_jax import shipped
+    from imuhoi_jax.checkpoint import CheckpointError
+
+    folder = shipped.resolve(spec)
+    card = folder / CARD
+    if not card.is_file():
+        raise CheckpointError(f"{spec}: no model card ({card} is missing); `imuhoi weights` lists the shipped weights")
+    return card
+
+
+def _print_card(spec, as_json: bool) -> int:
+    import json
+
+    from imuhoi_jax import shipped
+
+    card = card_path(spec)
+    if as_json:
+        print(json.dumps({**shipped.describe(card.parent), "model_card": str(card)}, indent=2))
+    else:
+        print(card.read_text(encoding="utf-8"), end="")
+    return 0
 
 
 def _figures(m: dict) -> str:
@@ -29,6 +63,8 @@ def main(args) -> int:
 
     from imuhoi_jax import shipped
 
+    if args.name is not None:
+        return _print_card(args.name, args.as_json)
     names = shipped.names()
     default = shipped.default() if names else None
     infos = [shipped.describe(shipped.path(n)) for n in names]
@@ -50,5 +86,6 @@ def main(args) -> int:
         for m in info["metrics"]:
             print(f"  {m['test_set']} ({m['n_sequences']} sequences, {m['n_frames']} frames; fusion, with root): "
                   f"{_figures(m)}")  # fmt: skip
-    print("\nuse one with --weights NAME, e.g. `imuhoi infer --weights " + names[-1] + " --input SEQ.npz --out PRED.npz`")
+    print("\nuse one with --weights NAME, e.g. `imuhoi infer --weights " + names[-1] + " --input SEQ.npz --out PRED.npz`;"
+          " `imuhoi weights NAME` prints its model card")
     return 0
