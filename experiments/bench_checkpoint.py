@@ -2,6 +2,9 @@
 against orbax leaf by leaf (what it wrote before), on the joint stage's state (params, AdamW
 state, best params) of a model config.
 
+Reproduces: docs/testing.md "Cheap training state" (save / restore of the tiny curriculum's state,
+packed against leaf by leaf).
+
     .venv/bin/python experiments/bench_checkpoint.py [--sizes tiny|default] [--repeats 3]
 """
 

@@ -1,5 +1,8 @@
 """CPU time of one XLA compilation with and without backend optimisations (docs/testing.md).
 
+Reproduces: docs/testing.md, the first bullet (a full-model value-and-grad compiled with and without
+XLA's optimisations, and the losses that agree).
+
 Compiles ``jax.value_and_grad`` of the full model (the small test config of tests/test_model.py,
 T = 200) once in a fresh process per setting and prints trace / compile CPU seconds and the loss
 (to show the numbers agree). The test suite switches the optimisations off

@@ -1,5 +1,8 @@
 """Feeding training from a dataset larger than memory: windows/s, time the step waits, peak RSS.
 
+Reproduces: docs/results.md "Several devices, hosts, GPUs, datasets larger than memory" and
+docs/distributed.md (peak RSS with the bounded cache, windows/s fed).
+
     nice -n 19 imuhoi synth --out /tmp/synth10h --n-train 4800 --n-val 40 --n-test 0 --n-long 0   # ~10 h
     .venv/bin/python experiments/bench_data.py --data /tmp/synth10h [--model tiny|default]
         [--batch-size 16] [--window 120] [--cache-mb 256] [--steps 40] [--eager] [--json FILE]

@@ -1,5 +1,7 @@
 """Throughput of the functional LSTM: the lax.scan path (B = 1 and 64) and the per-frame step.
 
+Reproduces: the LSTM table of docs/results.md "Benchmarks".
+
     .venv/bin/python experiments/bench_lstm.py [--T 300] [--hidden 256] [--layers 2] [--input 72]
 
 Prints compile time and frames/s (a frame = one time step of one sequence). A benchmark, not a test.

@@ -1,5 +1,8 @@
 """Throughput of the IMU-HOI model under the performance switches (a benchmark, not a test).
 
+Reproduces: experiments/results/bench_variants.md / .json and bench_profile.md (``--profile``), the
+variant tables of experiments/results/bench_model.md and docs/model.md.
+
     .venv/bin/python experiments/bench_model.py [--out experiments/results/bench_variants] [--quick] [--flags]
     .venv/bin/python experiments/bench_model.py --profile [--out experiments/results/bench_profile]
 

@@ -1,5 +1,8 @@
 """Build the real-motion libraries: CMU (shipped in the package) and Bandai Namco (outside it).
 
+Reproduces: ``imuhoi_jax/assets/cmu_motion.npz`` and ``experiments/motion/bandai/`` (the real-motion
+libraries every real-motion figure is measured on; their clip counts in docs/real-motion.md).
+
     .venv/bin/python experiments/build_motion_library.py --cmu ../shared/mocap/cmu --bandai ../shared/mocap/bandai
 
 - **CMU** -> ``imuhoi_jax/assets/cmu_motion.npz``: the 46 clips of ``shared/mocap/cmu``

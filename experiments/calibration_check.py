@@ -3,6 +3,9 @@ a random heading offset, several seeds. Prints the recovered mounting / heading 
 shipped model's Pos Err on a test sequence with the ground-truth mounting, with the recovered
 calibration, and without calibration.
 
+Reproduces: experiments/results/calibration_check.json, the calibration figures of README.md and
+docs/sensors.md.
+
     nice -n 19 python experiments/calibration_check.py --seeds 5 --json experiments/results/calibration_check.json
 """
 

@@ -1,5 +1,8 @@
 """Where a hand's contact F1 is lost: per sequence, the frames the contact head gets wrong.
 
+Reproduces: docs/results.md "v3" (where real test B's left-hand F1 goes: true-positive / false-
+positive / false-negative frames).
+
     .venv/bin/python experiments/contact_errors.py --weights imuhoi-v3-two-studio --data runs/real-test-b [--top 8]
 
 Runs the model (ground-truth initial state, as ``imuhoi eval``) and thresholds ``contact_prob`` at

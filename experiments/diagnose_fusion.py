@@ -1,5 +1,8 @@
 """Why the fusion loses to its FK branch, and how far the root path falls short (issue 23 diagnosis).
 
+Reproduces: experiments/results/diagnose_fusion_v3.json (docs/model.md, Stage III) and the gate
+figures of docs/results.md "v3" (IMU-branch weight in holds).
+
     .venv/bin/python experiments/diagnose_fusion.py --weights imuhoi-v2-real --data DIR [DIR ...] [--max-seq 40]
 
 Runs the model with the **ground-truth root** (the protocol where the fusion loses) and reports,

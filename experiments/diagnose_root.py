@@ -2,6 +2,9 @@
 path of the fused root velocity, of the trunk branch's regressed velocity and of the stance-foot
 velocity alone, each over the true path, with the mean foot weight (TransPose-style fusion).
 
+Reproduces: experiments/results/diagnose_root.json, the root figures of docs/results.md "v3" and
+experiments/results/v3_round2_*/README.md.
+
     .venv/bin/python experiments/diagnose_root.py --weights imuhoi-v3-two-studio --data runs/real-test-b [--match walk]
         [--split val] [--rows] [--json experiments/results/diagnose_root.json]
 

@@ -1,5 +1,8 @@
 """The inertial stride branch alone, on every test set (issue 30, item 3): no model, no training.
 
+Reproduces: experiments/results/inertial_stride.json, "The inertial stride alone" in docs/results.md
+"v4".
+
     .venv/bin/python experiments/inertial_stride.py [--json experiments/results/inertial_stride.json]
 
 For each set (``experiments/make_test_sets.py`` writes them) the root track that

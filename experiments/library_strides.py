@@ -1,6 +1,9 @@
 """How long the walks of a real-motion library step, per split and style (the figures behind the
 ``stride`` augmentation, docs/real-motion.md):
 
+Reproduces: the stride and thigh / shank pitch figures of docs/results.md "v3", docs/real-motion.md
+and experiments/results/v3_round2_stride/README.md.
+
     .venv/bin/python experiments/library_strides.py --library experiments/motion/bandai --style elderly
 
 For the clips whose name contains ``walk`` (turns left out): the stride, the 95th percentile of

@@ -1,5 +1,8 @@
 """How fast this machine's CPU is right now: a figure to print beside any wall-time measurement.
 
+Reproduces: the machine-speed figures printed beside wall times in docs/testing.md and
+experiments/results/bench_model.md.
+
 On a shared virtual machine the same work takes up to ~1.6x longer from one minute to the next
 (the host's other guests), which moves wall and CPU times alike (docs/testing.md). One thread:
 

@@ -1,5 +1,8 @@
 """The evaluation sets of the shipped weights (README "What the shipped models do").
 
+Reproduces: the evaluation sets under ``runs/`` behind every metrics table: weights/*/metrics*.md,
+comparison.md and README.md (the model cards), experiments/results/physics_report/.
+
     .venv/bin/python experiments/make_test_sets.py
 
 - ``runs/synth-2026``: the synthetic test split, `imuhoi synth --out runs/synth-2026 --n-train 0

@@ -1,5 +1,8 @@
 """v3 beside v4 and the physics ablations on every test set, standard and grasp-randomised (issue 30).
 
+Reproduces: experiments/results/physics_report/ (README.md and one JSON per model and set), the
+grasp-set table of docs/results.md "v4" and the grasp tables of weights/imuhoi-v[34]-*/README.md.
+
     .venv/bin/python experiments/physics_report.py --out experiments/results/physics_report \\
         --weights imuhoi-v3-cmu runs/v4cmu/weights \\
         --ablation "v3-cmu + lever arm=imuhoi-v3-cmu:phys_fk_offset=true" \\

@@ -1,5 +1,8 @@
 """The paper's tables and figures on the embedded synthetic data (docs/baselines.md).
 
+Reproduces: experiments/results/tables.md, results.json, sizes.json, timings.json,
+stage1_ablation.json and fig*.png (docs/baselines.md, docs/results.md "Baselines").
+
     .venv/bin/python experiments/run_tables.py --out experiments/results            # full (~1 h on 2 cores)
     .venv/bin/python experiments/run_tables.py --out /tmp/tables --quick            # smoke test (minutes)
 

@@ -1,6 +1,9 @@
 """Ship a trained run as ``weights/<name>/``: checkpoint, config, metrics on the synthetic test split
 (and on the real-motion test split).
 
+Reproduces: weights/<name>/metrics.json, metrics.md, metrics_real.md, metrics_real_b.md,
+comparison.md, curves.png and dataset.json (the figures of every model card).
+
     .venv/bin/python experiments/ship_weights.py --run runs/synth-v1 --data runs/synth-2026 --name imuhoi-synth-v1
     .venv/bin/python experiments/ship_weights.py --run runs/v2 --data runs/synth-2026 \
         --real-data runs/real-test --name imuhoi-v2-real --compare weights/imuhoi-synth-v1

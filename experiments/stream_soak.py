@@ -2,6 +2,8 @@
 frames, a synthetic recording replayed in a loop with wrapping frame numbers) sent over loopback
 UDP at full speed to a StreamServer with the shipped weights, and its JSON lines read back.
 
+Reproduces: experiments/results/stream_soak.json, the soak figures of README.md and docs/sensors.md.
+
 Full speed with flow control: at most ``--in-flight`` frames are outstanding (sent, output not
 yet read), so the kernel's socket buffers never overflow and the server never idles. Prints
 throughput, the server's per-frame latency (datagram received -> JSON line sent) and the
