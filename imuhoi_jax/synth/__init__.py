@@ -25,11 +25,11 @@ all by construction:
 All of it is numpy (``synth_motion``); a 5-10 s sequence takes 30-100 ms. See docs/synthetic-data.md.
 
 Layout: ``config`` (activities, ``SynthConfig``), ``timeline`` (per-frame control channels),
-``planner`` (``Planner``: the state) with its primitives in ``locomotion``, ``hands``,
-``held`` (the object picked up, carried, put down) and ``placement`` (where things are, where to
-stand), ``activities`` (one module per activity family, and ``plan_sequence``, the sequencing of
-episodes; how to add one is written there) and
-``solve`` (channels -> joint rotations, object pose, labels).
+``planner`` (``Planner``: the state) with its primitives in ``locomotion``, ``hands``, ``held``
+(the object picked up, carried, put down), ``placement`` (where things are, where to stand) and
+``legs`` (the legs' two-bone IK); ``activities`` (one module per activity family, and
+``plan_sequence``, the sequencing of episodes; how to add one is written there) and ``solve``
+(channels -> joint rotations, object pose, labels).
 """
 
 from __future__ import annotations
@@ -46,7 +46,8 @@ from .activities import (
 from .config import ACTIVITIES, LEG_LIMITS_SEARCH, SUPPORTS, SynthConfig, _object_fits
 from .planner import Planner
 from .shapes import randomise_grasps
-from .solve import SLIP_MAX, pelvis_height, solve, solve_legs
+from .legs import pelvis_height, solve_legs
+from .solve import SLIP_MAX, solve
 from .timeline import Timeline
 
 _ACTS = ACTS  # the name before the package split

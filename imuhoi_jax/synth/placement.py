@@ -12,7 +12,7 @@ from .. import objects
 from ..synth_motion import angle_of, crouch_back, fwd, left, rot_axis, trunk_rotations, upper_chain, wrap
 from .config import LEG_LIMITS_SEARCH, SUPPORTS
 from .shapes import yaw_of
-from .solve import pelvis_height, solve_legs
+from .legs import pelvis_height, solve_legs
 
 
 class Placement:

@@ -39,7 +39,6 @@ if tuple(ACTS) != ACTIVITIES:
     raise ImportError(f"synth.activities.ACTS {tuple(ACTS)} and synth.config.ACTIVITIES {ACTIVITIES} differ")
 
 
-
 def plan_sequence(P: Planner, first: str, activities, weights, max_episodes: int = 200):
     """Plan episodes on ``P`` until its timeline is full: ``first``, then activities drawn from
     ``activities`` (names in ``ACTS``) with probability ``weights`` (from ``P.rng``)."""
