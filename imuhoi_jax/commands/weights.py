@@ -3,10 +3,13 @@
 ``imuhoi weights NAME`` prints the model card of the weights ``NAME`` (a shipped name or a weights
 folder): its ``README.md``, Hugging Face layout (YAML front matter with license, datasets, metrics,
 tags; intended use, training data and recipe, evaluation tables, limitations, citation), written
-by ``experiments/model_cards.py`` from the folder's own files. Without NAME, the list. For each: its name (what ``--weights NAME`` takes in every command), folder, license (read from its
-``LICENSE``), training data (its ``CREDITS.md``) and headline figures (its ``metrics.json``: the
-fusion head, the model's own root, on the test sets it was selected and scored on). The default,
-what ``imuhoi demo`` runs, is the newest freely usable one (``shipped.default``).
+by ``experiments/model_cards.py`` from the folder's own files.
+
+Without NAME, the list. For each: its name (what ``--weights NAME`` takes in every command), folder,
+license (read from its ``LICENSE``), training data (its ``CREDITS.md``) and headline figures (its
+``metrics.json``: the fusion head, the model's own root, on the test sets it was selected and
+scored on). The default, what ``imuhoi demo`` runs, is the newest freely usable one
+(``shipped.default``).
 """
 
 HELP = ("list the shipped weights: name, training data, license, headline figures (--weights NAME takes these); "
