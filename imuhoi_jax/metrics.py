@@ -16,12 +16,15 @@ turns them into ``{band: {"ratio", "frames"}}`` (also on its own, for any root t
 Variants labelled ``*_official`` reproduce the authors' public PyTorch evaluator for the paper
 (its ``evaluate_model``): they are for comparison with the paper's tables and are not the
 quantities their names suggest (see docs/metrics.md).
+
+This module holds the body, object, contact and curve metrics and the pooling; the root metrics
+(Trans Err, path ratio, speed bands) are in ``metrics_root`` and the shared pair machinery
+(units, masks, ``masked_mean``) in ``metrics_base``, both re-exported here.
 """
 
 from __future__ import annotations
 
 import functools
-import math
 from typing import Iterable, Mapping
 
 import jax
@@ -30,9 +33,26 @@ import numpy as np
 
 from .body import BODY_JOINTS, HAND_JOINTS, inverse_kinematics
 from .geometry import geodesic_angle, matrix_to_axis_angle, safe_norm
+from .metrics_base import CM, DEG, as_bool, check_shape, masked_mean, sum_count, valid_mask, windows_valid
+from .metrics_root import (  # noqa: F401  (re-exported: the root metrics are part of this module's API)
+    PATH_MIN_M,
+    SPEED_BAND_NAMES,
+    SPEED_BANDS,
+    SPEED_BANDS_KEY,
+    SPEED_HOP_S,
+    SPEED_KEYS,
+    hop_speed,
+    path_ratio,
+    pooled_speed_ratio_bands,
+    speed_band_dict,
+    speed_bands,
+    speed_ratio_bands,
+    trans_err,
+    trans_err_1s_cm,
+    trans_err_cm,
+    trans_err_window,
+)
 
-CM = 100.0  # m -> cm
-DEG = 180.0 / math.pi  # rad -> degrees
 CONTACT_THRESHOLD = 0.5  # contact_prob > threshold counts as predicted contact (official: > 0.5)
 OFFICIAL_ANG_JOINTS = tuple(range(1, 22))  # the official code scores local `pose_body` (joints 1-21)
 # Joints DynaIP / TransPose / PIP score (they exclude 0, 7, 8, 10, 11, 20-23); pass as `joints=`.
@@ -59,70 +79,9 @@ WRONG_HAND_KEYS = ("contact_wrong_hand", "contact_wrong_hand_left", "contact_wro
 PAIR_KEYS = MEAN_KEYS + WRONG_HAND_KEYS
 CONTACT_KEYS = ("contact_tp", "contact_fp", "contact_fn", "contact_tn")  # each (2,) [left, right]
 HAND_NAMES = ("left", "right")
-# true horizontal root speed bands (m/s; band k = [SPEED_BANDS[k], SPEED_BANDS[k + 1])), DESIGN 13
-SPEED_BANDS = (0.3, 0.8, 1.1, 1.4, 2.0, math.inf)
-SPEED_BAND_NAMES = tuple(f"{lo:.1f}-{hi:.1f}" for lo, hi in zip(SPEED_BANDS[:-1], SPEED_BANDS[1:]))  # "2.0-inf"
-SPEED_HOP_S = 0.5  # speeds on hops of round(fps * SPEED_HOP_S) frames (15 at 30 fps)
-SPEED_KEYS = ("speed_band_pred", "speed_band_true", "speed_band_frames")  # each (len(SPEED_BAND_NAMES),)
-SPEED_BANDS_KEY = "speed_ratio_bands"  # the pooled name
 
 PRED_KEYS = ("joints", "global_rot", "root", "obj_pos", "wrists", "contact_prob")
 GT_KEYS = ("joints", "global_rot", "root", "obj_pos", "wrists", "contact")
-
-
-# --------------------------------------------------------------------------------------------
-# helpers
-
-
-def _mask(mask, T: int):
-    """None -> all frames valid; otherwise (T,) bool (0/1 accepted)."""
-    if mask is None:
-        return jnp.ones((T,), bool)
-    mask = jnp.asarray(mask)
-    if mask.shape != (T,):
-        raise ValueError(f"mask: expected shape ({T},), found {tuple(mask.shape)}")
-    return mask.astype(bool)
-
-
-def _sum_count(per_frame, valid):
-    """Sum of per_frame over valid entries (NaN-safe: invalid entries are replaced, not multiplied)
-    and the number of valid entries. per_frame, valid: same shape -> (sum float32, count int32)."""
-    valid = jnp.broadcast_to(valid, per_frame.shape)
-    return jnp.sum(jnp.where(valid, per_frame, 0.0)), jnp.sum(valid, dtype=jnp.int32)
-
-
-def _windows_valid(mask, n: int):
-    """valid[t] = mask[t] & ... & mask[t + n - 1] for t in [0, T - n]. -> (max(T - n + 1, 0),)."""
-    T = mask.shape[0]
-    if T < n:
-        return jnp.zeros((0,), bool)
-    v = mask[: T - n + 1]
-    for k in range(1, n):
-        v = v & mask[k : T - n + 1 + k]
-    return v
-
-
-def _check(name, x, trailing):
-    x = jnp.asarray(x, jnp.float32)
-    if x.ndim != 1 + len(trailing) or any(t is not None and s != t for s, t in zip(x.shape[1:], trailing)):
-        want = "(T, " + ", ".join("J" if t is None else str(t) for t in trailing) + ")"
-        raise ValueError(f"{name}: expected shape {want}, found {tuple(x.shape)}")
-    return x
-
-
-def masked_mean(s, count):
-    """sum / count, NaN where count == 0. Elementwise; numpy in -> numpy float64 out, jax in -> jax."""
-    if isinstance(s, jax.Array) or isinstance(count, jax.Array):
-        return jnp.where(count > 0, s / jnp.maximum(count, 1), jnp.nan)
-    s, count = np.asarray(s, np.float64), np.asarray(count)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, s / np.maximum(count, 1), np.nan)
-
-
-def _as_bool(x):
-    """Ground-truth contact as bool: bool kept, numbers > 0.5 are True."""
-    x = jnp.asarray(x)
-    return x if x.dtype == jnp.bool_ else x > 0.5
 
 
 # --------------------------------------------------------------------------------------------
@@ -140,7 +99,7 @@ def pos_err(pred_joints, gt_joints, mask=None, joints=BODY_JOINTS):
     idx = np.asarray(joints)
     d = (p[:, idx] - p[:, :1]) - (g[:, idx] - g[:, :1])
     e = jnp.mean(safe_norm(d), -1) * CM
-    return _sum_count(e, _mask(mask, p.shape[0]))
+    return sum_count(e, valid_mask(mask, p.shape[0]))
 
 
 @functools.partial(jax.jit, static_argnames=("joints",))
@@ -153,7 +112,7 @@ def ang_err(pred_rot, gt_rot, mask=None, joints=BODY_JOINTS):
     idx = np.asarray(joints)
     Rp, Rg = jnp.asarray(pred_rot, jnp.float32)[:, idx], jnp.asarray(gt_rot, jnp.float32)[:, idx]
     e = jnp.mean(geodesic_angle(Rp, Rg), -1) * DEG
-    return _sum_count(e, _mask(mask, Rp.shape[0]))
+    return sum_count(e, valid_mask(mask, Rp.shape[0]))
 
 
 @functools.partial(jax.jit, static_argnames=("joints",))
@@ -169,7 +128,7 @@ def ang_err_official(pred_rot, gt_rot, mask=None, joints=OFFICIAL_ANG_JOINTS):
     ap = matrix_to_axis_angle(inverse_kinematics(Rp)[:, idx])
     ag = matrix_to_axis_angle(inverse_kinematics(Rg)[:, idx])
     e = jnp.mean(jnp.abs(ap - ag), (-1, -2)) * DEG
-    return _sum_count(e, _mask(mask, Rp.shape[0]))
+    return sum_count(e, valid_mask(mask, Rp.shape[0]))
 
 
 @functools.partial(jax.jit, static_argnames=("joints",))
@@ -180,12 +139,12 @@ def jitter(pred_joints, mask=None, fps: float = 30.0, joints=BODY_JOINTS):
     one value per window of 4 valid frames. pred_joints: (T, J, 3) -> (sum, number of windows).
     """
     x = jnp.asarray(pred_joints, jnp.float32)[:, np.asarray(joints)]
-    m = _mask(mask, x.shape[0])
+    m = valid_mask(mask, x.shape[0])
     if x.shape[0] < 4:
         return jnp.float32(0.0), jnp.int32(0)
     d3 = x[3:] - 3.0 * x[2:-1] + 3.0 * x[1:-2] - x[:-3]
     e = jnp.mean(safe_norm(d3), -1) * (fps**3 / 1000.0)
-    return _sum_count(e, _windows_valid(m, 4))
+    return sum_count(e, windows_valid(m, 4))
 
 
 @functools.partial(jax.jit, static_argnames=("joints",))
@@ -196,141 +155,12 @@ def jitter_official(pred_joints, mask=None, joints=BODY_JOINTS):
     value per window of 3 valid frames. pred_joints: (T, J, 3) -> (sum, number of windows).
     """
     x = jnp.asarray(pred_joints, jnp.float32)[:, np.asarray(joints)]
-    m = _mask(mask, x.shape[0])
+    m = valid_mask(mask, x.shape[0])
     if x.shape[0] < 3:
         return jnp.float32(0.0), jnp.int32(0)
     d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
     e = jnp.mean(safe_norm(d2), -1) * 1000.0
-    return _sum_count(e, _windows_valid(m, 3))
-
-
-@jax.jit
-def trans_err(pred_root, gt_root, mask=None):
-    """Trans Err: mean |root_pred - root_gt| over the sequence, cm. (T, 3) -> (sum, frames)."""
-    p, g = jnp.asarray(pred_root, jnp.float32), jnp.asarray(gt_root, jnp.float32)
-    return _sum_count(safe_norm(p - g) * CM, _mask(mask, p.shape[0]))
-
-
-@functools.partial(jax.jit, static_argnames=("window",))
-def trans_err_window(pred_root, gt_root, mask=None, window: int = 30):
-    """TransPose-style translation error over ``window`` frames (1 s = fps frames), cm.
-
-    |(r_pred[t+W] - r_pred[t]) - (r_gt[t+W] - r_gt[t])| for every t with frames t and t+W valid
-    (articulate's FullMotionEvaluator, used by TransPose / PIP). (T, 3) -> (sum, number of windows).
-    """
-    p, g, m, W = _root_pair(pred_root, gt_root, mask, window, "window")
-    if p.shape[0] <= W:
-        return jnp.float32(0.0), jnp.int32(0)
-    d = (p[W:] - p[:-W]) - (g[W:] - g[:-W])
-    return _sum_count(safe_norm(d) * CM, m[W:] & m[:-W])
-
-
-def _root_pair(pred_root, gt_root, mask, frames, name):
-    """float32 roots (T, 3), the valid-frame mask (T,) and a frame count >= 1 named ``name``."""
-    p, g = jnp.asarray(pred_root, jnp.float32), jnp.asarray(gt_root, jnp.float32)
-    n = int(frames)
-    if n < 1:
-        raise ValueError(f"{name}: expected >= 1 frame, found {frames}")
-    return p, g, _mask(mask, p.shape[0]), n
-
-
-PATH_MIN_M = 0.5  # a sequence whose true root travels less has no path ratio (weight 0)
-
-
-@functools.partial(jax.jit, static_argnames=("hop",))
-def path_ratio(pred_root, gt_root, mask=None, hop: int = 15):
-    """Horizontal root path length, predicted over true (issue 23; DESIGN section 12).
-
-    Each path is the sum of horizontal (x, z) displacements between samples ``hop`` frames apart
-    (0.5 s at 30 fps: per-frame differences would count jitter as distance) over the valid
-    frames. A sequence whose true path is shorter than ``PATH_MIN_M`` gets weight 0; otherwise
-    (ratio * valid frames, valid frames), so pooling weights sequences by their frames.
-    (T, 3) -> (sum, count)."""
-    p, g, m, H = _root_pair(pred_root, gt_root, mask, hop, "hop")
-    if p.shape[0] <= H:
-        return jnp.float32(0.0), jnp.int32(0)
-    # samples t = 0, H, 2H, ...: a hop counts when both ends are valid (masks are valid prefixes)
-    idx = jnp.arange(0, p.shape[0] - H, H)
-    ok = m[idx] & m[idx + H]
-    step = lambda r: jnp.where(ok, safe_norm((r[idx + H] - r[idx])[:, jnp.array([0, 2])]), 0.0)  # noqa: E731
-    lp, lg = jnp.sum(step(p)), jnp.sum(step(g))
-    n = jnp.where(lg >= PATH_MIN_M, jnp.sum(m, dtype=jnp.int32), 0)
-    return jnp.where(n > 0, lp / jnp.maximum(lg, 1e-9), 0.0) * n, n
-
-
-def _hop(fps) -> int:
-    """Frames per speed hop at ``fps``: round(fps * SPEED_HOP_S), at least 1."""
-    return max(1, round(float(fps) * SPEED_HOP_S))
-
-
-@functools.partial(jax.jit, static_argnames=("fps",))
-def hop_speed(root, mask=None, fps: float = 30.0):
-    """Horizontal root speed on hops of H = round(fps * SPEED_HOP_S) frames (0.5 s), m/s.
-
-    s[t] = |(r[t] - r[t - H])_xz| * fps / H (Y is up), defined for t >= H when frames t and t - H
-    are both valid: the first H frames of a sequence have no speed. root: (T, 3); mask: (T,)
-    -> (speed (T,), 0 where undefined; defined (T,) bool).
-    """
-    r = jnp.asarray(root, jnp.float32)
-    m, H, T = _mask(mask, r.shape[0]), _hop(fps), r.shape[0]
-    if T <= H:
-        return jnp.zeros((T,), jnp.float32), jnp.zeros((T,), bool)
-    d = safe_norm((r[H:] - r[:-H])[:, np.array([0, 2])]) * (float(fps) / H)
-    ok = jnp.concatenate([jnp.zeros((H,), bool), m[H:] & m[:-H]])
-    return jnp.where(ok, jnp.concatenate([jnp.zeros((H,), jnp.float32), d]), 0.0), ok
-
-
-@functools.partial(jax.jit, static_argnames=("fps",))
-def speed_bands(pred_root, gt_root, mask=None, fps: float = 30.0):
-    """Predicted and true hop speeds summed per band of the TRUE speed (issue 30; DESIGN 13).
-
-    Frame t belongs to band k when its true ``hop_speed`` lies in [SPEED_BANDS[k],
-    SPEED_BANDS[k + 1]); frames without a speed (the first H frames, hops touching an invalid
-    frame) and true speeds below SPEED_BANDS[0] belong to no band. The predicted speed is
-    measured the same way on the predicted root. pred_root, gt_root: (T, 3); mask: (T,)
-    -> (predicted speed sum (K,), true speed sum (K,) m/s, frames (K,) int32), K bands; pool by
-    adding, then ``speed_band_dict``.
-    """
-    p, g = jnp.asarray(pred_root, jnp.float32), jnp.asarray(gt_root, jnp.float32)
-    m = _mask(mask, p.shape[0])
-    sp, ok = hop_speed(p, m, fps)
-    sg, _ = hop_speed(g, m, fps)
-    lo, hi = np.asarray(SPEED_BANDS[:-1], np.float32), np.asarray(SPEED_BANDS[1:], np.float32)
-    inb = ok[:, None] & (sg[:, None] >= lo) & (sg[:, None] < hi)  # (T, K)
-    band_sum = lambda s: jnp.sum(jnp.where(inb, s[:, None], 0.0), 0)  # noqa: E731
-    return band_sum(sp), band_sum(sg), jnp.sum(inb, 0, dtype=jnp.int32)
-
-
-def speed_band_dict(pred_sum, true_sum, frames) -> dict:
-    """Per-band sums (K,) -> ``{name: {"ratio": pred_sum / true_sum (None without frames),
-    "frames": int}}`` in SPEED_BAND_NAMES order (JSON-ready)."""
-    ps, ts, n = (np.asarray(x, np.float64).reshape(-1) for x in (pred_sum, true_sum, frames))
-    return {name: {"ratio": float(ps[k] / ts[k]) if n[k] > 0 else None, "frames": int(n[k])}
-            for k, name in enumerate(SPEED_BAND_NAMES)}  # fmt: skip
-
-
-def pooled_speed_ratio_bands(pred_roots: Iterable, true_roots: Iterable, fps: float = 30.0,
-                             masks: Iterable | None = None) -> dict:
-    """``speed_ratio_bands`` pooled over sequences: per band, the predicted hop speeds summed over
-    the band's frames of every sequence over the true ones (hops never cross sequences).
-    pred_roots, true_roots: per-sequence (T_i, 3) root tracks (any root: the model's, an
-    integrated velocity, ...); masks: matching (T_i,) masks (None: all valid). -> band dict."""
-    pred_roots, true_roots = list(pred_roots), list(true_roots)
-    masks = [None] * len(pred_roots) if masks is None else list(masks)
-    if not len(pred_roots) == len(true_roots) == len(masks):
-        raise ValueError(f"pred_roots, true_roots, masks: expected one entry per sequence, found "
-                         f"{len(pred_roots)}, {len(true_roots)}, {len(masks)}")  # fmt: skip
-    sums = [jax.device_get(speed_bands(p, g, m, float(fps))) for p, g, m in zip(pred_roots, true_roots, masks)]
-    return speed_band_dict(*(np.sum([np.asarray(s[j], np.float64) for s in sums], 0) for j in range(3)))
-
-
-def speed_ratio_bands(pred_root, true_root, fps: float = 30.0, mask=None) -> dict:
-    """Root speed ratio per band of the true horizontal speed, one sequence (DESIGN 13).
-
-    pred_root, true_root: (T, 3) world, m (Y up); mask: (T,) or None. -> ``{"0.3-0.8": {"ratio":
-    sum of predicted / sum of true hop speeds over the band's frames, or None, "frames": int},
-    ..., "2.0-inf": {...}}`` (``speed_bands``, ``speed_band_dict``)."""
-    return pooled_speed_ratio_bands([pred_root], [true_root], fps, None if mask is None else [mask])
+    return sum_count(e, windows_valid(m, 3))
 
 
 # --------------------------------------------------------------------------------------------
@@ -341,7 +171,7 @@ def speed_ratio_bands(pred_root, true_root, fps: float = 30.0, mask=None) -> dic
 def obj_err(pred_obj, gt_obj, mask=None):
     """Obj Err: mean |p_O_pred - p_O_gt| over the valid frames, cm. (T, 3) -> (sum, frames)."""
     p, g = jnp.asarray(pred_obj, jnp.float32), jnp.asarray(gt_obj, jnp.float32)
-    return _sum_count(safe_norm(p - g) * CM, _mask(mask, p.shape[0]))
+    return sum_count(safe_norm(p - g) * CM, valid_mask(mask, p.shape[0]))
 
 
 @jax.jit
@@ -356,7 +186,7 @@ def hoi_err(pred_obj, pred_hands, gt_obj, gt_hands, contact, mask=None):
     ph, gh = jnp.asarray(pred_hands, jnp.float32), jnp.asarray(gt_hands, jnp.float32)
     d = (po[:, None] - ph) - (go[:, None] - gh)  # (T, 2, 3)
     e = safe_norm(d) * CM
-    valid = _mask(mask, po.shape[0])[:, None] & _as_bool(contact)
+    valid = valid_mask(mask, po.shape[0])[:, None] & as_bool(contact)
     valid = jnp.broadcast_to(valid, e.shape)
     return jnp.sum(jnp.where(valid, e, 0.0), 0), jnp.sum(valid, 0, dtype=jnp.int32)
 
@@ -375,8 +205,8 @@ def hoi_err_official(pred_obj, pred_hands, pred_pelvis, gt_obj, gt_hands, gt_pel
     po, go = jnp.asarray(pred_obj, jnp.float32), jnp.asarray(gt_obj, jnp.float32)
     pp, gp = jnp.asarray(pred_pelvis, jnp.float32), jnp.asarray(gt_pelvis, jnp.float32)
     e = safe_norm((po - pp) - (go - gp)) * CM
-    none = _mask(mask, po.shape[0]) & ~jnp.any(_as_bool(contact), -1)
-    s_n, n_n = _sum_count(e, none)
+    none = valid_mask(mask, po.shape[0]) & ~jnp.any(as_bool(contact), -1)
+    s_n, n_n = sum_count(e, none)
     return jnp.sum(s_h) + s_n, jnp.sum(n_h) + n_n
 
 
@@ -388,9 +218,9 @@ def contact_counts(contact_prob, contact, mask=None, threshold: float = CONTACT_
     -> (tp, fp, fn, tn), each (2,) int32 [left, right], over the valid frames.
     """
     prob = jnp.asarray(contact_prob, jnp.float32)
-    m = _mask(mask, prob.shape[0])[:, None]
+    m = valid_mask(mask, prob.shape[0])[:, None]
     p = jnp.where(m, prob > threshold, False)
-    g = _as_bool(contact)
+    g = as_bool(contact)
     cnt = lambda x: jnp.sum(m & x, 0, dtype=jnp.int32)  # noqa: E731
     return cnt(p & g), cnt(p & ~g), cnt(~p & g), cnt(~p & ~g)
 
@@ -407,7 +237,7 @@ def contact_wrong_hand(contact_prob, contact, mask=None, threshold: float = CONT
     """
     prob = jnp.asarray(contact_prob, jnp.float32)
     p = prob > threshold
-    g = _mask(mask, prob.shape[0])[:, None] & _as_bool(contact)
+    g = valid_mask(mask, prob.shape[0])[:, None] & as_bool(contact)
     wrong = g & p[:, ::-1] & ~p
     return jnp.sum(wrong, 0, dtype=jnp.int32), jnp.sum(g, 0, dtype=jnp.int32)
 
@@ -496,7 +326,7 @@ def frame_errors(pred: Mapping, gt: Mapping) -> dict:
             P, G = ({k: jnp.asarray(v, jnp.float32) for k, v in d.items() if k != "contact"} for d in (pred, gt))
             d = (P["obj_pos"][:, None] - _hands(P, "pred")) - (G["obj_pos"][:, None] - _hands(G, "gt"))
             out["hoi_err_cm"] = safe_norm(d) * CM
-            out["hoi_valid"] = _as_bool(gt["contact"])
+            out["hoi_valid"] = as_bool(gt["contact"])
     if "root" in pred and "root" in gt:
         out["trans_err_cm"] = safe_norm(jnp.asarray(pred["root"]) - jnp.asarray(gt["root"])) * CM
     return out
@@ -508,7 +338,7 @@ def frame_errors(pred: Mapping, gt: Mapping) -> dict:
 
 def _hands(d, name):
     if "wrists" in d:
-        return _check(f"{name}['wrists']", d["wrists"], (2, 3))
+        return check_shape(f"{name}['wrists']", d["wrists"], (2, 3))
     return d["joints"][:, np.asarray(HAND_JOINTS)]
 
 
@@ -535,8 +365,8 @@ def sequence_metrics(pred: Mapping, gt: Mapping, mask=None, fps: float = 30.0, w
             raise ValueError(f"{name}: unknown key(s) {unknown}; expected a subset of {list(keys)}")
     shapes = {"joints": (None, 3), "global_rot": (24, 3, 3), "root": (3,), "obj_pos": (3,),
               "wrists": (2, 3), "contact_prob": (2,), "contact": (2,)}  # fmt: skip
-    P = {k: _check(f"pred['{k}']", v, shapes[k]) for k, v in pred.items()}
-    G = {k: (jnp.asarray(v) if k == "contact" else _check(f"gt['{k}']", v, shapes[k])) for k, v in gt.items()}
+    P = {k: check_shape(f"pred['{k}']", v, shapes[k]) for k, v in pred.items()}
+    G = {k: (jnp.asarray(v) if k == "contact" else check_shape(f"gt['{k}']", v, shapes[k])) for k, v in gt.items()}
     if "contact" in G and G["contact"].shape[1:] != (2,):
         raise ValueError(f"gt['contact']: expected shape (T, 2), found {tuple(G['contact'].shape)}")
     lengths = {f"{n}['{k}']": v.shape[0] for n, d in (("pred", P), ("gt", G)) for k, v in d.items()}
@@ -548,7 +378,7 @@ def sequence_metrics(pred: Mapping, gt: Mapping, mask=None, fps: float = 30.0, w
     for d, name in ((P, "pred"), (G, "gt")):
         if "joints" in d and d["joints"].shape[1] < 22:
             raise ValueError(f"{name}['joints']: expected at least 22 joints, found {d['joints'].shape[1]}")
-    m = _mask(mask, T)
+    m = valid_mask(mask, T)
     fps = float(fps)
     if not fps > 0:
         raise ValueError(f"fps: expected > 0, found {fps}")
@@ -731,18 +561,6 @@ def jitter_km_s3(pred_joints, mask=None, fps: float = 30.0, joints=BODY_JOINTS):
 def jitter_official_mm_frame2(pred_joints, mask=None, joints=BODY_JOINTS):
     """Mean of ``jitter_official`` (mm/frame^2: a second difference, not a jerk)."""
     return masked_mean(*jitter_official(pred_joints, mask, joints))
-
-
-@jax.jit
-def trans_err_cm(pred_root, gt_root, mask=None):
-    """Mean of ``trans_err`` (cm)."""
-    return masked_mean(*trans_err(pred_root, gt_root, mask))
-
-
-@functools.partial(jax.jit, static_argnames=("fps",))
-def trans_err_1s_cm(pred_root, gt_root, mask=None, fps: float = 30.0):
-    """Mean of ``trans_err_window`` over 1-second windows (round(fps) frames), cm."""
-    return masked_mean(*trans_err_window(pred_root, gt_root, mask, max(1, round(float(fps)))))
 
 
 @jax.jit
