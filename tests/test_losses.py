@@ -1,5 +1,6 @@
 """Loss primitives against optax's reference implementations and hand-computed cases."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -58,3 +59,46 @@ def test_fit_temperature_recovers_known_temperature():
     y = rng.random(20000) < 1 / (1 + np.exp(-true_logit))
     overconfident = 3.0 * true_logit  # calibrated at T = 3
     np.testing.assert_allclose(losses.fit_temperature(overconfident, y), 3.0, rtol=0.05)
+
+
+def test_gate_branch_term_is_the_cross_entropy_to_the_holding_hand():
+    """train.stage3_terms' ``gate_branch``: per valid frame, minus the log of the gate weight of the
+    branch that follows the object (the holding hand; half each in a two-hand hold; the IMU
+    branch when no hand holds), averaged over the valid frames (numpy); padded frames count for
+    nothing, and a gate that weighs the right branch fully scores (almost) zero."""
+    from imuhoi_jax.train import stage3_terms
+
+    rng = np.random.default_rng(0)
+    B, T = 2, 7
+    contact = rng.random((B, T, 2)) < 0.5
+    contact[0, :4] = [[False, False], [True, False], [False, True], [True, True]]
+    w = rng.dirichlet(np.ones(3), (B, T)).astype(np.float32)
+    mask = np.ones((B, T), bool)
+    mask[1, 5:] = False
+    z = lambda *s: jnp.asarray(rng.normal(0.0, 1.0, s), jnp.float32)  # noqa: E731
+    R = np.broadcast_to(np.eye(3, dtype=np.float32), (B, T, 3, 3))
+    s3 = {"obj_pos": z(B, T, 3), "obj_pos_imu": z(B, T, 3), "offset_dir": z(B, T, 2, 3), "offset_len": z(B, T, 2),
+          "obj_pos_fk_left": z(B, T, 3), "obj_pos_fk_right": z(B, T, 3), "gate_weights": jnp.asarray(w)}
+    batch = {"obj_pos": z(B, T, 3), "contact": jnp.asarray(contact), "obj_imu_ori": jnp.asarray(R),
+             "joints": z(B, T, 24, 3)}
+    vmask = mask.copy()
+    vmask[:, 0] = False
+
+    terms = jax.jit(lambda s3_, jr, r, m, vm: stage3_terms(s3_, jr, r, batch, m, vm, 30.0)["gate_branch"])
+    jr, root = z(B, T, 24, 3), z(B, T, 3)
+
+    def term(s3_):
+        return float(terms(s3_, jr, root, jnp.asarray(mask), jnp.asarray(vmask)))
+
+    ce = np.empty((B, T))
+    for b in range(B):
+        for t in range(T):
+            held = [s for s in range(2) if contact[b, t, s]]
+            ce[b, t] = (-np.mean([np.log(w[b, t, s] + 1e-8) for s in held]) if held
+                        else -np.log(w[b, t, 2] + 1e-8))  # fmt: skip
+    np.testing.assert_allclose(term(s3), ce[mask].mean(), rtol=1e-5)
+    # the right branch fully weighed (a two-hand hold: half each, the cross-entropy's minimum log 2)
+    target = np.concatenate([contact, ~contact.any(-1, keepdims=True)], -1).astype(np.float32)
+    target /= target.sum(-1, keepdims=True)
+    best = -np.sum(target * np.log(target + 1e-8), -1)
+    np.testing.assert_allclose(term(s3 | {"gate_weights": jnp.asarray(target)}), best[mask].mean(), atol=1e-5)

@@ -470,20 +470,30 @@ def test_infer_command_offline_and_stream(tmp_path, setup, capsys):
     assert "--obj-pos" in capsys.readouterr().err
 
 
-def test_fused_init_shifts_only_the_fused_recurrence(setup):
-    """run_stage3(fused_init=p0 + d): the IMU-only recurrence of the fused output moves by d exactly
-    (Eq. 7 carries it), the FK branches (Eq. 4 offsets from the calibration) do not move."""
+def test_fused_init_shifts_only_the_fused_recurrence(setup, main_out):
+    """run_stage3(fused_init=p0 + d), fusion head: Eq. 7 carries the shift d through the IMU branch
+    only, so the fused output moves by d times the running product of the IMU weights and p_IMU
+    by the product up to the frame before (numpy, from the gate weights, which do not move); the
+    FK branches (Eq. 4 offsets from the calibration) and the IMU-only integration keep init's
+    start. The imu_only head moves by d exactly."""
     cfg, params, x, init = setup["cfg"], setup["params"], setup["x"], setup["init"]
-    s1 = model.run_stage1(params, cfg, x, init)
-    s2, root = model.run_stage2(params, cfg, x, init)
+    s1 = {k: getattr(main_out, k) for k in ("contact_prob", "contact_prior", "obj_vel")}
     d = jnp.array([0.1, -0.05, 0.2])
-    run3 = jax.jit(lambda q, head: model.run_stage3(params, cfg, x, init, s1, s2["joints_rel"], root, head, q),
-                   static_argnums=1)
-    a, b = run3(init.obj_pos, "imu_only"), run3(init.obj_pos + d, "imu_only")
-    np.testing.assert_allclose(np.asarray(b["obj_pos"] - a["obj_pos"]), np.broadcast_to(d, a["obj_pos"].shape), atol=1e-5)
-    np.testing.assert_array_equal(np.asarray(a["obj_pos_fk_left"]), np.asarray(b["obj_pos_fk_left"]))
-    ref = model.run_stage3(params, cfg, x, init, s1, s2["joints_rel"], root, "imu_only")
-    np.testing.assert_allclose(np.asarray(ref["obj_pos"]), np.asarray(a["obj_pos"]), atol=1e-6)
+    run3 = jax.jit(lambda q, head: model.run_stage3(params, cfg, x, init, s1, main_out.joints_rel, main_out.root,
+                                                    head, q), static_argnums=1)  # fmt: skip
+    for head in ("fusion", "imu_only"):
+        a, b = run3(init.obj_pos, head), run3(init.obj_pos + d, head)
+        w_imu = np.asarray(a["gate_weights"], np.float64)[:, 2]
+        if head == "fusion":
+            assert 0.05 < w_imu[:5].min() and w_imu[:5].max() < 0.95  # a real blend
+        carried = np.cumprod(w_imu)[:, None] * np.asarray(d)
+        np.testing.assert_allclose(np.asarray(b["obj_pos"] - a["obj_pos"]), carried, atol=2e-6, err_msg=head)
+        before = np.concatenate([np.asarray(d)[None], carried[:-1]])
+        np.testing.assert_allclose(np.asarray(b["obj_pos_imu"] - a["obj_pos_imu"]), before, atol=2e-6, err_msg=head)
+        for k in ("obj_pos_fk_left", "obj_pos_fk_right", "gate_weights", "obj_pos_imu_only"):
+            np.testing.assert_array_equal(np.asarray(a[k]), np.asarray(b[k]), err_msg=f"{head} {k}")
+    # fused_init = init's position is the default (model.run's own output)
+    np.testing.assert_allclose(np.asarray(run3(init.obj_pos, "fusion")["obj_pos"]), main_out.obj_pos, atol=1e-5)
 
 
 def test_gate_branch_target():

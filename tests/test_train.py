@@ -147,3 +147,49 @@ def test_shared_validation_program_gives_each_stage_its_loss(curriculum):
         shared = _stage_fns(mcfg, cfg_json, stage)[2](params, batch)
         own = float(jax.jit(lambda p, b: stage_losses(p, mcfg, cfg, stage, b, None)[0])(params, batch))
         assert shared == pytest.approx(own, rel=1e-6), stage
+
+
+def test_fused_init_noise_perturbs_only_training_starts(monkeypatch):
+    """``fused_init_noise_m``: with a key (training), Stage III's fused recurrence starts each window
+    from init's object position plus Gaussian noise of that standard deviation, per window and
+    axis, a fresh draw per key; without a key (validation) or at 0, from init's position exactly.
+    The model's stages are stand-ins that hand back the start they were given."""
+    from types import SimpleNamespace
+    from typing import NamedTuple
+
+    import jax.numpy as jnp
+
+    from imuhoi_jax import losses, model
+    from imuhoi_jax import train as T
+
+    try:
+        from imuhoi_jax.imuhoi_family import group_terms
+    except ImportError:  # before the model-family split (train._main_terms then)
+        group_terms = T._main_terms
+
+    class Init(NamedTuple):
+        obj_pos: jnp.ndarray
+
+    monkeypatch.setattr(model, "run_stage1", lambda p, c, x, i: {"phys": x})
+    monkeypatch.setattr(model, "run_stage2", lambda p, c, x, i, q=None: ({"joints_rel": x}, x))
+    monkeypatch.setattr(model, "run_stage3", lambda p, c, x, i, a, j, r, fused_init=None: {"start": fused_init})
+    for mod in (T, losses):  # wherever the family looks the Stage III terms up
+        monkeypatch.setattr(mod, "stage3_terms", lambda s3, *a: {"start": s3["start"]}, raising=False)
+    B = 400
+    init = Init(jnp.asarray(np.random.default_rng(0).normal(0.0, 1.0, (B, 3)), jnp.float32))
+
+    def start(noise_m, key):
+        tcfg = TrainConfig(fused_init_noise_m=noise_m)
+        out = group_terms({}, SimpleNamespace(fps=30.0), tcfg, ("3",), jnp.zeros((B, 1)), init, {}, None, None, key)
+        return np.asarray(out["3"]["start"]) - np.asarray(init.obj_pos)
+
+    k1, k2 = jax.random.PRNGKey(1), jax.random.PRNGKey(2)
+    for noise_m, key in ((0.05, None), (0.0, k1)):
+        np.testing.assert_array_equal(start(noise_m, key), 0.0)
+    d1, d2 = start(0.05, k1), start(0.05, k2)
+    # 1200 draws: the sample sd within 10 % (its sd is 2 %), mean near 0, axes and windows independent
+    assert abs(d1.std() / 0.05 - 1) < 0.1 and abs(d1.mean()) < 4 * 0.05 / np.sqrt(d1.size)
+    assert np.abs(np.corrcoef(d1.T) - np.eye(3)).max() < 0.2
+    assert np.abs(np.corrcoef(d1.ravel(), d2.ravel())[0, 1]) < 0.2
+    np.testing.assert_array_equal(start(0.05, k1), d1)  # deterministic in the key
+    np.testing.assert_allclose(start(0.1, k1), 2 * d1, atol=3e-7)  # scales with it (float32 of p0 + noise)
