@@ -113,8 +113,25 @@ def test_cli_unknown_weights_name_is_one_line_listing_the_shipped(tmp_path, capf
 
 
 def test_version_is_the_installed_distribution_version(capsys):
+    """Three sources agree with ``imuhoi --version``: the version written in the package's source
+    (read as text, the attribute pyproject.toml names), the module's ``__version__`` and the
+    installed distribution's metadata (stale after a version bump without a reinstall)."""
+    import re
+
+    from packaging.version import Version
+
+    import imuhoi_jax
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "version" in meta["project"]["dynamic"]
+    assert meta["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "imuhoi_jax.__version__"}
+    text = (ROOT / "imuhoi_jax" / "__init__.py").read_text()
+    (written,) = re.findall(r'^__version__ = "([^"]+)"$', text, re.M)
+    assert str(Version(written)) == written  # PEP 440, normalised
+    assert imuhoi_jax.__version__ == written
+    assert importlib.metadata.version("imuhoi-jax") == written
     assert cli.main(["--version"]) == 0
-    assert capsys.readouterr().out.strip() == f"imuhoi {importlib.metadata.version('imuhoi-jax')}"
+    assert capsys.readouterr().out.strip() == f"imuhoi {written}"
 
 
 def _fake_root(tmp_path, monkeypatch):
