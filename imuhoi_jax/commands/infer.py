@@ -150,7 +150,30 @@ def main(args) -> int:
     arrays = out.to_numpy()
     arrays["fps"] = np.float32(cfg.fps)
     arrays["head"] = np.array(cfg.head)
+    block = _plausibility(arrays, cfg.fps, init)
     np.savez(args.out, **arrays)
     n_bad = int(arrays["invalid_frame"].sum())
     print(f"wrote {args.out}: {T} frames, {len(arrays)} keys" + (f", {n_bad} frames with held samples" if n_bad else ""))
+    if block["n_implausible"]:
+        from imuhoi_jax.plausibility import describe
+
+        print(f"imuhoi infer: warning: {describe(block)}", file=sys.stderr)
     return 0
+
+
+def _plausibility(arrays, fps, init) -> dict:
+    """Add the plausibility of the predicted body to ``arrays`` (docs/metrics.md "Plausibility"):
+    ``implausible_frame`` (T,) bool (any check), ``implausible_<check>`` (T,) bool per check and
+    ``plausibility``, the block as a JSON string (``json.loads(str(npz["plausibility"]))``).
+    The standing height comes from S0's body (init.offsets). -> the block."""
+    import json
+
+    import numpy as np
+
+    from imuhoi_jax import plausibility as P
+
+    flags, block = P.check(arrays["root"], arrays["joints"], fps, np.asarray(init.offsets))
+    for k, f in flags.items():
+        arrays[P.FLAG_PREFIX + k] = f
+    arrays["plausibility"] = np.array(json.dumps(block))
+    return block
