@@ -160,3 +160,46 @@ def test_truncated_checkpoint_console_entry(inputs, tmp_path):
                        env=_env(), capture_output=True, text=True, timeout=300)
     _assert_clean_failure({"argv": "infer truncated", "rc": p.returncode, "stderr": p.stderr}, [out])
     assert "params" in p.stderr and str(bad_w) in p.stderr  # names the folder
+
+
+# one command per process, as the console script runs: jax reads the cache settings when its
+# first program compiles
+CACHE_DRIVER = textwrap.dedent('''
+    import sys
+
+    import imuhoi_jax.commands.weights as weights
+    from imuhoi_jax import cli
+
+    def compile_one(args):  # a command that compiles one program
+        import jax
+        import jax.numpy as jnp
+
+        jax.jit(lambda x: jnp.sin(x) @ x.T)(jnp.ones((8, 8))).block_until_ready()
+        return 0
+
+    weights.main = compile_one
+    sys.exit(cli.main(sys.argv[1:]))
+''')
+
+
+@pytest.mark.parametrize("flag", [[], ["--no-compilation-cache"]], ids=["user-dir", "no-cache"])
+def test_compilation_cache_keeps_a_users_dir_and_the_flag_turns_it_off(tmp_path, flag):
+    """A ``JAX_COMPILATION_CACHE_DIR`` the user set receives the command's compiled program and the
+    default folder (under XDG_CACHE_HOME) is not made; ``imuhoi --no-compilation-cache`` writes
+    nothing, not even into the user's folder (imuhoi_jax/jitcache.py)."""
+    user, xdg = tmp_path / "user-cache", tmp_path / "xdg"
+    user.mkdir()
+    env = {k: v for k, v in os.environ.items()
+           if not k.startswith(("JAX_COMPILATION_CACHE", "JAX_PERSISTENT_CACHE", "IMUHOI_NO_COMPILATION_CACHE"))}
+    env.update(JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=str(user), XDG_CACHE_HOME=str(xdg),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
+               PYTHONPATH=str(ROOT))  # fmt: skip
+    r = subprocess.run([sys.executable, "-c", CACHE_DRIVER, *flag, "weights"], env=env, capture_output=True, text=True,
+                       timeout=300)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    written = [p.name for p in user.rglob("*") if p.is_file()]
+    if flag:
+        assert written == []
+    else:
+        assert any(n.startswith("jit_") for n in written), written
+    assert not xdg.exists()
