@@ -27,6 +27,10 @@ project's SMPL-24 conventions (DESIGN section 1):
    (`convert.common.Resampler`: decimation for integer ratios, else quaternion interpolation).
 
 ``write_bvh(path, clip)`` writes a `BVHClip` back (round trip).
+
+``find_jumps(clip, info)`` / ``jump_parts(clip, info)`` find the frames where the root or a joint
+moves further than a body can in one frame (a bind pose in frame 0, a spliced take) and the parts
+of the clip between them (`imuhoi convert bvh` cuts and splits there; docs/real-motion.md).
 """
 
 from __future__ import annotations
@@ -43,7 +47,8 @@ from . import body
 from .synth_motion import aa_to_R, min_rot, rot_axis
 
 __all__ = ["BVHError", "BVHClip", "read_bvh", "write_bvh", "bvh_forward_kinematics", "SKELETONS",
-           "detect_skeleton", "load_joint_map", "retarget", "smpl_clip"]
+           "detect_skeleton", "load_joint_map", "retarget", "smpl_clip", "find_jumps", "jump_parts",
+           "sub_clip"]
 
 
 class BVHError(ValueError):
@@ -637,6 +642,7 @@ def rest_frame(clip: BVHClip, rest) -> tuple[np.ndarray, str]:
 # ---------------------------------------------------------------------------------- retarget
 _UNITS = ((0.6, 3.0, 1.0, "m"), (40.0, 90.0, 0.0254, "inch"), (90.0, 300.0, 0.01, "cm"))
 MAX_FK_ERR_M = 0.05  # a retarget whose FK misses the rig's own joints by more is refused, not written
+ZERO_LEN_M = 1e-6  # m: a link or bone shorter than this has no direction (zero-length bones: OFFSET 0 0 0)
 # the length unit of CMU's ASF/AMC files (`length 0.45`: 1/0.45 inch), kept by MotionBuilder-
 # friendly conversions: a person's rest head-over-feet is 16-36 of them (0.9-2.0 m)
 CMU_UNIT_M = 0.0254 / 0.45
@@ -681,6 +687,17 @@ def _kabsch(A, B, w):
     D = np.broadcast_to(np.eye(3), H.shape).copy()
     D[:, 2, 2] = d
     return U @ D @ Vt
+
+
+def _min_rot_or_eye(u, v) -> np.ndarray:
+    """`min_rot` (F, 3) -> (F, 3, 3), the identity on frames where u or v has no length."""
+    ok = (np.linalg.norm(u, axis=-1) > ZERO_LEN_M) & (np.linalg.norm(v, axis=-1) > ZERO_LEN_M)
+    if np.all(ok):
+        return min_rot(u, v)
+    out = np.broadcast_to(np.eye(3), u.shape[:-1] + (3, 3)).copy()
+    if np.any(ok):
+        out[ok] = min_rot(u[ok], v[ok])
+    return out
 
 
 def _rigid_link(clip: BVHClip, child: int, parent: int) -> bool:
@@ -746,8 +763,11 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
     # units and up axis, from the rest pose
     feet = [idx[j] for j in (7, 8, 10, 11) if idx[j] is not None]
     up_vec = Pr[idx[15]] - Pr[feet].mean(0)
-    C = _axis_to_y(up_vec)
     tall = float(np.linalg.norm(up_vec))
+    if not tall > 0:
+        raise BVHError(f"{clip.path}:1: the rest pose ({rest_desc}) puts the head {clip.names[idx[15]]!r} "
+                       "at the feet: no up axis or height; pass --rest zero|FRAME|REST.bvh")
+    C = _axis_to_y(up_vec)
     if height is None:
         scale, unit = _unit_scale(tall, clip.path, skeleton)
     else:
@@ -783,18 +803,33 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
         if len(cs) == 1:
             # a link that bends inside: the rest direction, the clip's median length
             L = np.median(np.linalg.norm(B[:, 0], axis=-1))
-            offsets[cs[0]] *= L / np.linalg.norm(offsets[cs[0]])
-            Cr = min_rot(A[:, 0], B[:, 0])
+            n0 = np.linalg.norm(offsets[cs[0]])
+            if not (n0 > ZERO_LEN_M and L > ZERO_LEN_M):
+                continue  # a link of no length has no direction to correct
+            offsets[cs[0]] *= L / n0
+            Cr = _min_rot_or_eye(A[:, 0], B[:, 0])
         else:
             w = np.linalg.norm(offsets[cs], axis=-1)
+            if not w.sum() > ZERO_LEN_M:
+                continue
             Cr = _kabsch(A, B, w / w.sum())
         Gs[:, j] = Cr @ Gs[:, j]
-    Gs, offsets, interpolated = _insert_missing(Gs, offsets, idx, rpar)
+    try:
+        Gs, offsets, interpolated = _insert_missing(Gs, offsets, idx, rpar)
+    except ValueError as e:
+        raise BVHError(f"{clip.path}:1: cannot insert the joint the rig lacks: {e}") from None
     pose = np.empty_like(Gs)
     pose[:, 0] = Gs[:, 0]
     for j in range(1, 24):
         pose[:, j] = np.swapaxes(Gs[:, body.SMPL_PARENTS[j]], -1, -2) @ Gs[:, j]
     pose = orthonormalize(pose)
+    bad = [j for j in range(24) if not np.all(np.isfinite(pose[:, j]))]
+    if bad:
+        j = bad[0]
+        src = clip.names[idx[j]] if idx[j] is not None else "interpolated"
+        raise BVHError(f"{clip.path}:1: the retargeted rotation of {body.JOINT_NAMES[j]} ({src}) is not "
+                       f"finite with the rest {rest_desc!r}: a bone of the rig has no length or direction "
+                       "there; pass --rest zero|FRAME|REST.bvh or a joint map")
 
     rest_full = np.zeros((24, 3))
     for j in range(1, 24):
@@ -827,8 +862,94 @@ def retarget(clip: BVHClip, skeleton="auto", rest=None, fps: float = 30.0, heigh
             "fk_err_joint_m": {body.JOINT_NAMES[j]: float(e) for j, e in zip(present, err_j)}}
     if rest_info:
         info["rest_solve"] = rest_info
+    if rest_info.get("fallback"):
+        info["rest_fallback"] = rest_info["fallback"]
     return {"pose": pose, "root": root, "joints": joints, "global_rot": g_out, "offsets": offsets,
             "fps": float(fps), "info": info}
+
+
+# ------------------------------------------------------------------------------------ jump cuts
+# What a body cannot do between two frames (`find_jumps`). The root bound is 0.3 m per frame at
+# 30 fps: sprinters reach 10-12 m/s only after 30-60 m of run-up, which no capture volume holds;
+# the fastest root in the 46 CMU clips is 8.5 m/s (003_02: a 7-frame freeze caught up in one
+# frame), 4.9 m/s otherwise, and in a tenth of the Bandai clips 4.5 m/s (runs).
+ROOT_SPEED_MAX_M_S = 9.0
+# The joint bound, relative to the pelvis: an elite pitcher's hand at ball release (~40 m/s) is
+# the fastest a body part moves; the CMU clips' fastest joint otherwise is 29 m/s (a knee flip of
+# the CC conversion in 005_06), Bandai's 6.5 m/s.
+JOINT_SPEED_MAX_M_S = 40.0
+MIN_PART_S = 0.5  # a piece shorter than this between jumps (a bind pose, a glitch) is cut, not kept
+
+
+def _mapped_indices(clip: BVHClip, info: dict) -> dict:
+    by_name = {_strip(n): i for i, n in enumerate(clip.names)}
+    return {smpl: by_name[b] for smpl, b in info["mapped"].items()}
+
+
+def find_jumps(clip: BVHClip, info: dict, root_speed: float = ROOT_SPEED_MAX_M_S,
+               joint_speed: float = JOINT_SPEED_MAX_M_S) -> list:
+    """Frame steps where the body jumps: the mapped pelvis moves faster than ``root_speed`` (m/s)
+    or a mapped joint faster than ``joint_speed`` relative to the pelvis, between frames t and t + 1
+    of the file (its own frame rate; ``info`` from `retarget`: units and the joint map).
+    -> [(t, reason)], t ascending."""
+    if clip.n_frames < 2:
+        return []
+    m = _mapped_indices(clip, info)
+    names = list(m)
+    _, P = bvh_forward_kinematics(clip)
+    P = P[:, [m[n] for n in names]] * float(info["scale_to_m"])  # (F, K, 3) m
+    dt = float(clip.frame_time)
+    root_step = np.linalg.norm(np.diff(P[:, 0], axis=0), axis=-1)
+    rel = P[:, 1:] - P[:, :1]
+    joint_step = np.linalg.norm(np.diff(rel, axis=0), axis=-1)  # (F - 1, K - 1)
+    out = []
+    for t in np.flatnonzero((root_step > root_speed * dt) | np.any(joint_step > joint_speed * dt, 1)):
+        t = int(t)
+        if root_step[t] > root_speed * dt:
+            why = (f"the root ({names[0]}) moves {root_step[t]:.2f} m between frames {t} and {t + 1} "
+                   f"({root_step[t] / dt:.0f} m/s; a body's root stays below {root_speed:g} m/s)")
+        else:
+            k = int(np.argmax(joint_step[t]))
+            why = (f"{names[k + 1]} moves {joint_step[t, k]:.2f} m relative to the pelvis between frames "
+                   f"{t} and {t + 1} ({joint_step[t, k] / dt:.0f} m/s; a body part stays below "
+                   f"{joint_speed:g} m/s)")
+        out.append((t, why))
+    return out
+
+
+def jump_parts(clip: BVHClip, info: dict, min_part_s: float = MIN_PART_S, **bounds) -> tuple[list, list, list]:
+    """The clip cut at its jumps (`find_jumps`): pieces shorter than ``min_part_s`` are dropped (at
+    the start or the end: a bind pose; in the middle: a glitch), the others are the parts the clip
+    is split into. -> (parts [(first, last)], dropped [(first, last, reason)]), file frames,
+    inclusive, and the jumps [(t, reason)] (`find_jumps`). No jump: ([(0, n - 1)], [], []).
+    `BVHError` when no part is left."""
+    n = clip.n_frames
+    jumps = find_jumps(clip, info, **bounds)
+    if not jumps:
+        return [(0, n - 1)], [], []
+    edges = [-1] + [t for t, _ in jumps] + [n - 1]
+    whys = dict(jumps)
+    parts, dropped = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        first, last = a + 1, b
+        if (last - first + 1) * clip.frame_time >= min_part_s:
+            parts.append((first, last))
+            continue
+        k = last - first + 1
+        side = "at the start" if first == 0 else "at the end" if last == n - 1 else "between two jumps"
+        near = [whys[t] for t in (a, last) if t in whys]
+        dropped.append((first, last, f"cut {side}: {k} frame{'s' if k > 1 else ''} "
+                                     f"({k * clip.frame_time:.2f} s, shorter than {min_part_s:g} s) "
+                                     f"beside {'a jump' if len(near) == 1 else 'jumps'}: {'; '.join(near)}"))
+    if not parts:
+        raise BVHError(f"{clip.path}:1: no part of the clip lasts {min_part_s:g} s between jumps "
+                       f"({len(jumps)} jumps; the first: {jumps[0][1]})")
+    return parts, dropped, jumps
+
+
+def sub_clip(clip: BVHClip, first: int, last: int) -> BVHClip:
+    """Frames first..last (inclusive) of ``clip``, everything else shared."""
+    return dataclasses.replace(clip, frames=clip.frames[first:last + 1])
 
 
 def _twist_angle(Q, d) -> np.ndarray:
@@ -882,13 +1003,19 @@ def _insert_missing(Gs, off_red, idx, rpar):
         if c is None:  # a leaf block: continue the parent's bone
             gp = body.SMPL_PARENTS[p]
             seg, seg_def = R[p] - R[gp], d_def[p]
+            while np.linalg.norm(seg) <= ZERO_LEN_M and gp > 0:  # a zero-length bone: merge with the one above
+                seg_def = seg_def + d_def[gp]
+                gp = body.SMPL_PARENTS[gp]
+                seg = R[p] - R[gp]
+            if np.linalg.norm(seg) <= ZERO_LEN_M:
+                raise ValueError(f"{body.JOINT_NAMES[j]}: every bone above it has zero length")
             turn = min_rot(seg_def, seg)
             R[j] = R[p] + (np.linalg.norm(seg) / np.linalg.norm(seg_def)) * (turn @ d_def[j])
             Gs[:, j] = Gs[:, p]
             continue
         f = d_len[j] / (d_len[j] + sum(d_len[k] for k in path[1:]) + d_len[c])
         R[j] = R[p] + f * (R[c] - R[p])
-        if hanging(j) == [c]:
+        if hanging(j) == [c] and np.linalg.norm(R[c] - R[j]) > ZERO_LEN_M:
             d = R[c] - R[j]
             d = d / np.linalg.norm(d)
             theta = _twist_angle(np.swapaxes(Gs[:, p], -1, -2) @ Gs[:, c], d)

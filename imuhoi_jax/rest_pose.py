@@ -24,6 +24,16 @@ it fails:
 
 Joints the map does not use keep their zero local rotation. All in the file's world and units:
 ``(global rest rotations (J, 3, 3), rest positions (J, 3))`` of every BVH joint.
+
+**Zero-length bones** (the CMU MotionBuilder-friendly rig: ``LowerBack``, ``Neck``, the collars
+``LeftShoulder`` / ``RightShoulder`` and the hands ``LeftFingerBase`` / ``RightFingerBase`` sit at
+their parent's place, ``OFFSET 0 0 0``): a bone with no length has no direction to swing, so the
+joint is merged with its parent (it keeps its zero rotation relative to it; listed in
+``info["zero_length"]``). A bone the solve cannot do without (the pelvis' spine and hip lines, the
+thighs, shins, upper arms and forearms that the hinges are estimated on) raises `RestSolveError`
+naming the joint; `rest_auto` then falls back to the zero pose and says why (``info["fallback"]``).
+No division or eigen-decomposition runs on a degenerate vector: every one is guarded, and
+`rest_auto` turns any floating-point error left into the same fallback.
 """
 
 from __future__ import annotations
@@ -37,6 +47,17 @@ TPOSE_TOL_DEG = 20.0  # the zero-pose T-pose test's tolerance on every bone dire
 HINGE_MIN_RANGE_DEG = 20.0  # below this a hinge's flexion axis is not estimated from the motion
 HINGE_SNAP_DEG = 20.0  # an estimated flexion axis this close to a joint axis is that axis
 MAX_FRAMES = 600  # frames used for the estimates (evenly spaced)
+# a bone shorter than this share of the rig's longest OFFSET has no direction (the MotionBuilder-
+# friendly CMU rig's zero offsets are exactly 0; real bones are >= 1 % of the longest)
+ZERO_BONE_REL = 1e-6
+
+
+class RestSolveError(ValueError):
+    """The T-pose solve cannot run on this rig; ``joint`` names the SMPL joint, the message why."""
+
+    def __init__(self, joint: str, why: str):
+        super().__init__(f"{joint}: {why}")
+        self.joint = joint
 
 _X, _Y, _Z = np.eye(3)
 # SMPL T-pose direction of the bone each joint owns (towards its chain child); pelvis and spine3
@@ -67,14 +88,29 @@ def _unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _triad(v1, v2, t1, t2) -> np.ndarray:
-    """Rotation R with R v1 = t1 (directions) and R v2 in the half plane of t1 and t2."""
-    def frame(a, b):
-        e1 = _unit(a)
-        e2 = _unit(b - np.dot(b, e1) * e1)
+def _eps(clip) -> float:
+    """The length below which a bone of ``clip`` has no direction (file units)."""
+    return ZERO_BONE_REL * float(np.max(np.linalg.norm(clip.offsets, axis=-1), initial=0.0))
+
+
+def _unit_or_raise(v, eps: float, joint: str, what: str):
+    """v / |v| (..., 3); `RestSolveError` naming ``joint`` when any |v| <= eps."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    if not np.all(n > eps):
+        raise RestSolveError(joint, f"{what} has zero length")
+    return v / n
+
+
+def _triad(v1, v2, t1, t2, eps: float = 0.0, joint: str = "") -> np.ndarray:
+    """Rotation R with R v1 = t1 (directions) and R v2 in the half plane of t1 and t2.
+    `RestSolveError` naming ``joint`` when v1 has no length or v2 lies along it."""
+    def frame(a, b, what):
+        e1 = _unit_or_raise(a, eps, joint, what)
+        e2 = _unit_or_raise(b - np.dot(b, e1) * e1, eps * 1e-3 + 1e-12 * np.linalg.norm(b), joint,
+                            f"the second line of its {what} (it lies along the first)")
         return np.stack([e1, e2, np.cross(e1, e2)], 1)
 
-    return frame(t1, t2) @ frame(v1, v2).T
+    return frame(t1, t2, "target frame") @ frame(v1, v2, "bone").T
 
 
 def _chain_vector(clip, a: int, b: int, trans) -> np.ndarray:
@@ -107,8 +143,11 @@ def _frames(clip):
 
 def _up_axis(idx, P) -> np.ndarray:
     """The file's world up (a signed coordinate axis) from the motion: the median head-over-ankles."""
-    u = _unit(P[:, idx[15]] - 0.5 * (P[:, idx[7]] + P[:, idx[8]]))
-    m = np.median(u, 0)
+    v = P[:, idx[15]] - 0.5 * (P[:, idx[7]] + P[:, idx[8]])
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    if not np.any(n > 0):
+        raise RestSolveError("head", "the head is at the ankles in every frame: no up axis")
+    m = np.median(v[n[:, 0] > 0] / n[n[:, 0] > 0], 0)
     k = int(np.argmax(np.abs(m)))
     e = np.zeros(3)
     e[k] = np.sign(m[k])
@@ -123,16 +162,22 @@ def zero_pose_is_tpose(clip, idx, tol_deg: float = TPOSE_TOL_DEG) -> tuple[bool,
     _, P = bvh.bvh_forward_kinematics(clip, fr)
     P = P[0]
     p = {n: P[idx[i]] for n, i in J.items() if idx[i] is not None}
+    eps = _eps(clip)
     up = p["head"] - 0.5 * (p["left_ankle"] + p["right_ankle"])
-    if np.linalg.norm(up) < 1e-9:
+    if np.linalg.norm(up) <= max(eps, 1e-9):
         return False, "the head is at the feet"
     up = _unit(up)
     hip = p["left_hip"] - p["right_hip"]
-    hip = _unit(hip - np.dot(hip, up) * up)
+    hip = hip - np.dot(hip, up) * up
+    if np.linalg.norm(hip) <= eps:
+        return False, "the hips coincide"
+    hip = _unit(hip)
     cos = np.cos(np.deg2rad(tol_deg))
 
-    def along(a, b, d):
-        return float(np.dot(_unit(p[b] - p[a]), d)) >= cos
+    def along(a, b, d):  # a bone of no length points nowhere: not along d
+        v = p[b] - p[a]
+        n = np.linalg.norm(v)
+        return bool(n > eps) and float(np.dot(v / max(n, 1e-300), d)) >= cos
 
     checks = [(along("pelvis", "head", up), "the spine is not up"),
               (along("left_hip", "left_knee", -up) and along("left_knee", "left_ankle", -up), "the left leg is not down"),
@@ -152,15 +197,17 @@ def _hinge_axis(clip, idx, G, P, owner: str, child: str):
     that flexion is positive, and the hinge's relative rotation at its straightest frame.
     -> (axis (3,), R_straight (3, 3), range_deg, "motion" | "hip line")."""
     a, b = idx[J[owner]], idx[J[child]]
+    eps = _eps(clip)
     tip = idx[_anchor(idx, J[child])]
     Rrel = np.swapaxes(G[:, a], -1, -2) @ G[:, b]  # (F, 3, 3) the hinge in the owner's frame
-    d_up = _unit(P[:, b] - P[:, a])
-    d_lo = _unit(P[:, tip] - P[:, b])
+    d_up = _unit_or_raise(P[:, b] - P[:, a], eps, owner, f"the bone {owner} -> {child}")
+    d_lo = _unit_or_raise(P[:, tip] - P[:, b], eps, child, f"the bone below {child}")
     k = int(np.argmax(np.sum(d_up * d_lo, -1)))  # straightest frame
     rv = R_to_aa(Rrel @ np.swapaxes(Rrel[k], -1, -2))
     # flexion is about an axis across the limb: the twist about the lower bone (pronation, tibial
     # rotation) is taken out before the principal axis
-    bone = _unit(Rrel[k] @ _chain_vector(clip, b, tip, clip.offsets))
+    bone = _unit_or_raise(Rrel[k] @ _chain_vector(clip, b, tip, clip.offsets), eps, child,
+                          f"the bone below {child}")
     rv = rv - np.outer(rv @ bone, bone)
     rng = float(np.rad2deg(np.linalg.norm(rv, axis=-1).max()))
     if rng >= HINGE_MIN_RANGE_DEG:
@@ -170,8 +217,10 @@ def _hinge_axis(clip, idx, G, P, owner: str, child: str):
             ax = -ax
     else:
         # a standing body flexes knees about its left direction, hanging elbows about its right
-        hl = _unit(P[:, idx[J["left_hip"]]] - P[:, idx[J["right_hip"]]])
-        ax = _unit(np.einsum("fji,fj->i", G[:, a], hl))
+        hl = _unit_or_raise(P[:, idx[J["left_hip"]]] - P[:, idx[J["right_hip"]]], eps, "pelvis",
+                            "the hip line (left_hip -> right_hip)")
+        ax = _unit_or_raise(np.einsum("fji,fj->i", G[:, a], hl), 1e-9, owner,
+                            "the hip line carried into its frame")
         ax, src = (ax if child.endswith("knee") else -ax), "hip line"
     # rigs hinge about one of their frame axes: snap to it when close, so that every clip of a
     # rig gets the same rest
@@ -199,6 +248,8 @@ def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
     rel = {child: hinge[owner][1] for owner, (child, _) in _HINGES.items()}
 
     n = len(clip.names)
+    eps = _eps(clip)
+    zero_length = []
     Gr = np.empty((n, 3, 3))
     for b in range(n):
         p = clip.parents[b]
@@ -216,20 +267,27 @@ def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
         if name == "pelvis":
             up = _spine_line(clip, idx, trans)
             hl = _chain_vector(clip, b, idx[1], trans) - _chain_vector(clip, b, idx[2], trans)
-            Gr[b] = _triad(up, hl, _Y, _X)
+            Gr[b] = _triad(up, hl, _Y, _X, eps, "pelvis")
         elif name in _ZERO_REL:
             Gr[b] = init
         elif name in _HINGES:
             ax = hinge[name][0]
-            Gr[b] = _triad(_chain_vector(clip, b, idx[c], trans), ax, _BONE_TARGET[name], _HINGES[name][1])
+            Gr[b] = _triad(_chain_vector(clip, b, idx[c], trans), ax, _BONE_TARGET[name], _HINGES[name][1],
+                           eps, name)
         elif c is not None and _BONE_TARGET.get(name) is not None:
             v = init @ _chain_vector(clip, b, idx[c], trans)
+            if np.linalg.norm(v) <= eps:  # a zero-length bone: merged with its parent
+                Gr[b] = init
+                zero_length.append(name)
+                continue
             Gr[b] = min_rot(v, _BONE_TARGET[name]) @ init
         else:
             Gr[b] = init  # leaves and joints whose chain child the rig lacks follow their parent
     Gr = np.einsum("ij,bjk->bik", C.T, Gr)  # back into the file's world
     Pr = _rest_positions(clip, Gr, trans)
     info = {"hinges": {_HINGES[o][0]: {"axis_from": h[3], "range_deg": round(h[2], 1)} for o, h in hinge.items()}}
+    if zero_length:
+        info["zero_length"] = zero_length
     return Gr, Pr, info
 
 
@@ -246,15 +304,39 @@ def _rest_positions(clip, Gr, trans) -> np.ndarray:
     return P
 
 
+def _is_rotation(R, tol: float = 1e-6) -> bool:
+    """(J, 3, 3) all finite, orthonormal and proper."""
+    if not np.all(np.isfinite(R)):
+        return False
+    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max()
+    return bool(err < tol and np.all(np.linalg.det(R) > 0))
+
+
 def rest_auto(clip, idx):
-    """``--rest auto``: the zero pose when it is a T-pose, else `solve_tpose`.
+    """``--rest auto``: the zero pose when it is a T-pose, else `solve_tpose`; where the solve
+    cannot run (`RestSolveError`, a floating-point error, a non-finite or improper result), the
+    zero pose with the reason in ``info["fallback"]`` (and the description).
     -> (Gr (J, 3, 3), Pr (J, 3), description, info)."""
     from . import bvh
 
+    fr, _ = bvh.rest_frame(clip, "zero")
     ok, why = zero_pose_is_tpose(clip, idx)
     if ok:
-        fr, _ = bvh.rest_frame(clip, "zero")
         Gr, Pr = bvh.bvh_forward_kinematics(clip, fr)
         return Gr[0], Pr[0], "auto: zero pose (a T-pose)", {}
-    Gr, Pr, info = solve_tpose(clip, idx)
-    return Gr, Pr, f"auto: T-pose solved from the rig (zero pose: {why})", info
+    try:
+        with np.errstate(divide="raise", invalid="raise", over="raise"):
+            Gr, Pr, info = solve_tpose(clip, idx)
+        if not (_is_rotation(Gr) and np.all(np.isfinite(Pr))):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(Gr.reshape(len(Gr), -1)), 1))[0]) \
+                if not np.all(np.isfinite(Gr)) else 0
+            raise RestSolveError(clip.names[bad], "the solved rest rotation is not a rotation")
+    except RestSolveError as e:
+        reason = f"the T-pose solve failed at {e}"
+    except (FloatingPointError, np.linalg.LinAlgError) as e:
+        reason = f"the T-pose solve failed: {type(e).__name__}: {e}"
+    else:
+        return Gr, Pr, f"auto: T-pose solved from the rig (zero pose: {why})", info
+    Gr, Pr = bvh.bvh_forward_kinematics(clip, fr)
+    return (Gr[0], Pr[0], f"auto: zero pose, a fallback ({reason}; zero pose: {why})",
+            {"fallback": f"zero pose: {reason}"})

@@ -100,10 +100,27 @@ def _main_bvh(args) -> int:
     except (BVHError, ValueError, FileNotFoundError, FileExistsError) as e:
         print(f"imuhoi convert bvh: {e}", file=sys.stderr)
         return 2
+    for line in report_lines(m):
+        print(line)
     worst = max(c["fk_err_max_m"] for c in m["clips"].values())
     print(f"wrote {len(m['splits']['test'])} sequences ({m['n_frames']} frames at {m['fps']:g} fps, "
           f"objects {m['objects']}; retarget FK error <= {1000 * worst:.1f} mm) and manifest.json to {args.out}")
     return 0
+
+
+def report_lines(manifest) -> list[str]:
+    """What `imuhoi convert bvh` says about each sequence beyond the summary: frames cut or split off
+    at jumps (``dropped_frames``) and a ``--rest auto`` that fell back to the zero pose."""
+    out = []
+    for name, c in manifest["clips"].items():
+        if c.get("rest_fallback"):
+            out.append(f"{name}: --rest auto fell back to the {c['rest_fallback']}")
+        if c.get("dropped_frames"):
+            a, b = c["source_frames"]
+            cuts = "; ".join(f"frames {f}-{last}: {why}" for f, last, why in c["dropped_frames"])
+            out.append(f"{name}: frames {a}-{b} of {c['source']} kept, {c['n_frames']} frames at "
+                       f"{c['fps']:g} fps; dropped {cuts}")
+    return out
 
 
 def main(args) -> int:
