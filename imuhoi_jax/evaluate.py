@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import body, inputs, model
+from . import body, inputs, model, plausibility
 from . import metrics as M
 
 PROTOCOLS = ("with_root", "without_root")
@@ -70,6 +70,7 @@ TABLE_COLUMNS = (
     ("contact_f1_right", "Contact F1 R"),
     ("contact_wrong_hand", "Wrong hand"),
 )
+PLAUSIBILITY_COLUMN = "Implausible (%)"  # format_table's last column: plausibility.pool's share, per protocol
 SCORE_KEYS = tuple(f"contact_{s}_{h}" for s in ("precision", "recall", "f1") for h in M.HAND_NAMES)
 RESULT_KEYS = M.MEAN_KEYS + SCORE_KEYS + M.WRONG_HAND_KEYS  # every number of a head's entry
 # a head's entry also holds M.SPEED_BANDS_KEY: {band: {"ratio", "frames"}}, ratios null w/o root
@@ -180,7 +181,8 @@ def _sequence_outputs(params, cfg, frames, init, gt, mask, protocols, heads):
     frames: ``inputs.Frame`` (T, ...) raw IMU samples; init: ``InitState``; gt: dict root (T, 3),
     joints (T, 24, 3), pose (T, 24, 3, 3), obj_pos (T, 3), contact (T, 2) bool, offsets (24, 3);
     mask (T,) bool. -> (metrics {protocol: {head: sequence_metrics dict}},
-    errors {protocol: {head: metrics.frame_errors dict}}, invalid_sensor (T, 7)).
+    errors {protocol: {head: metrics.frame_errors dict}}, invalid_sensor (T, 7),
+    prediction {"root": (T, 3) the model's root, "joints_rel": (T, 24, 3) joints minus root}).
     """
     x = inputs.make_inputs(frames, init, cfg.acc_scale)
     s1, s2, root_pred, objects = model_parts(params, cfg, x, init)
@@ -218,7 +220,7 @@ def _sequence_outputs(params, cfg, frames, init, gt, mask, protocols, heads):
     metrics = {p: {h: {**take(body_m, i), **take(head_m, i, j)} for j, h in enumerate(heads)}
                for i, p in enumerate(protocols)}  # fmt: skip
     errors = {p: {h: take(head_e, i, j) for j, h in enumerate(heads)} for i, p in enumerate(protocols)}
-    return metrics, errors, x.invalid_sensor
+    return metrics, errors, x.invalid_sensor, {"root": root_pred, "joints_rel": s2["joints_rel"]}
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "protocols", "heads"))
@@ -314,11 +316,15 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
 
     -> a JSON-ready dict (NaN -> None; identical to what ``write_json`` writes):
     ``{"n_sequences", "n_frames", "weighting", "protocols": {protocol: {head: {name: value}}},
-    "per_sequence": [{"name", "n_frames", "protocols": {protocol: {head: {name: value}}}}],
+    "per_sequence": [{"name", "n_frames", "protocols": {protocol: {head: {name: value}}},
+    "plausibility": {protocol: plausibility block}}], "plausibility": {protocol: pooled block},
     ["curves": {"protocol", "weighting", "time_s": [...], "n_running": [...] (sequences still running),
     head: {"obj_err_cm" | "hoi_err_cm" | "trans_err_cm": [...]}}]}``; names: ``RESULT_KEYS`` (``metrics.pool``'s names)
     and ``speed_ratio_bands`` ({band: {"ratio", "frames"}}; every ratio null under "without_root",
-    where the predicted root is the true one).
+    where the predicted root is the true one). The plausibility blocks (``plausibility.check`` /
+    ``plausibility.pool``; docs/metrics.md "Plausibility") flag the frames in which the predicted
+    body (the model's root, or the true root without root, plus the predicted joints) does what no
+    body does; computed in numpy after the jitted run.
     """
     from tqdm.auto import tqdm
 
@@ -348,6 +354,7 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
     order = np.argsort(lengths, kind="stable")
     results = [None] * N
     errs = [None] * N
+    plaus = [None] * N
     with tqdm(total=N, desc="eval", unit="seq", disable=not progress) as bar:
         for start in range(0, N, B):
             idx = [int(i) for i in order[start:start + B]]
@@ -355,12 +362,14 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
             bar.set_postfix_str(f"batch {B}x{T_pad} frames")
             frames, init, gt, mask = _batch_arrays([sequences[i] for i in idx], T_pad, B)
             out = _evaluate_batch(params, frames, init, gt, mask, cfg=cfg, protocols=protocols, heads=heads)
-            met, fe, invalid = jax.device_get(out)
+            met, fe, invalid, pred = jax.device_get(out)
             for r, i in enumerate(idx):
                 n = int(lengths[i])
                 if on_invalid == "error" and np.asarray(invalid[r, :n]).any():
                     _raise_invalid(sequences[i], names[i], np.asarray(invalid[r, :n]))
                 results[i] = jax.tree.map(lambda a: np.asarray(a)[r], met)
+                plaus[i] = _plausibility(sequences[i], {k: np.asarray(v)[r, :n] for k, v in pred.items()},
+                                         protocols, cfg.fps)  # fmt: skip
                 if curves:
                     errs[i] = {h: {k: np.asarray(v)[r, :n] for k, v in fe[curve_protocol][h].items()} for h in heads}
             bar.update(len(idx))
@@ -373,12 +382,27 @@ def evaluate(params, cfg, sequences: Seq, protocols=PROTOCOLS, heads=None, batch
     res["per_sequence"] = [
         {"name": names[i], "n_frames": int(lengths[i]),
          "protocols": {p: {h: _ordered({k: v[i] for k, v in per_seq_means[p][h].items()}, p) for h in heads}
-                       for p in protocols}}
+                       for p in protocols},
+         "plausibility": plaus[i]}
         for i in range(N)
     ]  # fmt: skip
+    res["plausibility"] = {p: plausibility.pool([plaus[i][p] for i in range(N)]) for p in protocols}
     if curves:
         res["curves"] = _pool_curves(errs, heads, curve_protocol, weighting, cfg.fps)
     return to_jsonable(res)
+
+
+def _plausibility(seq, pred, protocols, fps) -> dict:
+    """The plausibility block (``plausibility.check``) of one sequence's predicted body under each
+    protocol: the model's root (with root) or the true root (without root) plus the predicted
+    joints. pred: root (n, 3), joints_rel (n, 24, 3), unpadded numpy. -> {protocol: block}."""
+    offsets = _get(seq, "offsets")
+    offsets = body.default_offsets() if offsets is None else np.asarray(offsets, np.float32)
+    out = {}
+    for p in protocols:
+        root = np.asarray(_get(seq, "root"), np.float64) if p == "without_root" else pred["root"]
+        out[p] = plausibility.check(root, pred["joints_rel"] + root[:, None], fps, offsets)[1]
+    return out
 
 
 def _ordered(d: dict, protocol: str) -> dict:
@@ -434,10 +458,12 @@ def format_speed_bands(rows, label: str = "Root") -> str:
 
 def format_table(res: dict, title: str | None = None) -> str:
     """Markdown table of ``evaluate``'s result: one row per protocol x head, the columns of
-    ``TABLE_COLUMNS`` (units in the headers; "–" where undefined); below it the root speed ratio
+    ``TABLE_COLUMNS`` (units in the headers; "–" where undefined) and ``PLAUSIBILITY_COLUMN``
+    (the protocol's share of implausible predicted frames, %); below it the root speed ratio
     per true-speed band of each protocol that has one (with root: the body, so any head's)."""
-    head = "| Protocol | Head | " + " | ".join(h for _, h in TABLE_COLUMNS) + " |"
-    sep = "|" + "---|" * (len(TABLE_COLUMNS) + 2)
+    head = "| Protocol | Head | " + " | ".join(h for _, h in TABLE_COLUMNS) + f" | {PLAUSIBILITY_COLUMN} |"
+    sep = "|" + "---|" * (len(TABLE_COLUMNS) + 3)
+    plaus = res.get("plausibility") or {}
     lines = []
     if title:
         lines += [f"## {title}", ""]
@@ -446,6 +472,8 @@ def format_table(res: dict, title: str | None = None) -> str:
     for p, by_head in res["protocols"].items():
         for h, m in by_head.items():
             cells = [_fmt(m.get(k), 3 if k.startswith("contact") else 2) for k, _ in TABLE_COLUMNS]
+            share = (plaus.get(p) or {}).get("implausible_share")
+            cells.append(_fmt(None if share is None else 100.0 * share, 1))
             lines.append(f"| {PROTOCOL_LABELS.get(p, p)} | {HEAD_LABELS.get(h, h)} | " + " | ".join(cells) + " |")
     bands = []
     for p, by_head in res["protocols"].items():

@@ -14,8 +14,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from imuhoi_jax import cli, dataset, inputs, model
+from imuhoi_jax import body, cli, dataset, inputs, model
 from imuhoi_jax import evaluate as E
+from imuhoi_jax import plausibility as P
 
 TOL_CM = 1e-3  # cm: float32 positions ~1 m, padded vs unpadded / batched vs alone agree to ~1e-5 cm
 RTOL = 1e-4
@@ -172,10 +173,28 @@ def test_wrong_hand_and_speed_bands_vs_numpy(setup):
                 assert _close(v["ratio"], vp[inb].sum() / vg[inb].sum()), (b, v)
                 assert entry["without_root"][h]["speed_ratio_bands"][b] == {"ratio": None, "frames": v["frames"]}
             assert entry["without_root"][h]["contact_wrong_hand"] == m["contact_wrong_hand"]  # Stage I: no root
+    # plausibility: the module's check of the unpadded prediction (with root) and of the true root
+    # with the predicted joints (without root), the body's own offsets
+    offsets = body.default_offsets() if seq.offsets is None else seq.offsets
+    joints_rel = np.asarray(o.joints, np.float64) - np.asarray(o.root, np.float64)[:, None]
+    for p, root in (("with_root", np.asarray(o.root, np.float64)), ("without_root", np.asarray(seq.root, np.float64))):
+        ref = P.check(root, joints_rel + root[:, None], 30.0, offsets)[1]
+        got = res["per_sequence"][0]["plausibility"][p]
+        assert got["checks"].keys() == ref["checks"].keys()
+        for k in ref["checks"]:  # float32 model output vs float64 here: the flags agree
+            assert got["checks"][k]["frames"] == ref["checks"][k]["frames"], (p, k)
+            assert got["checks"][k]["ranges"] == ref["checks"][k]["ranges"], (p, k)
+        assert got["n_implausible"] == ref["n_implausible"] and got["n_frames"] == seq.n_frames
+        assert res["plausibility"][p]["n_implausible"] == got["n_implausible"]  # one sequence: pooled = it
     md = E.format_table(res)
     assert "| Wrong hand |" in md and "| Root | 0.3-0.8 m/s | 0.8-1.1 m/s |" in md
     band_rows = [ln for ln in md.splitlines() if ln.startswith("| predicted / true")]
     assert len(band_rows) == 1 and band_rows[0].startswith("| predicted / true, with root |")  # w/o root: null
+    assert "| Wrong hand | Implausible (%) |" in md
+    for p, label in E.PROTOCOL_LABELS.items():
+        share = 100 * res["plausibility"][p]["implausible_share"]
+        rows = [ln for ln in md.splitlines() if ln.startswith(f"| {label} |")]
+        assert len(rows) == 3 and all(ln.endswith(f"| {share:.1f} |") for ln in rows), (p, rows)
 
 
 def test_curves(setup):
@@ -204,11 +223,21 @@ def test_cli_eval_weights(setup, capsys):
     rc = cli.main(["eval", "--weights", str(root / "w"), "--data", str(setup["data"]), "--out", str(out),
                    "--batch-size", "3", "--pad-multiple", "300", "--curves", str(png), "--no-progress"])  # fmt: skip
     assert rc == 0
-    stdout = capsys.readouterr().out
+    captured = capsys.readouterr()
+    stdout = captured.out
     got = json.loads(out.read_text())
     ref = setup["res3"]
-    for k in ("n_sequences", "n_frames", "protocols", "per_sequence", "curves"):
+    for k in ("n_sequences", "n_frames", "protocols", "per_sequence", "curves", "plausibility"):
         assert got[k] == ref[k], k  # same weights, data and compiled shape: the same floats
+    warned = [ln for ln in captured.err.splitlines() if ln.startswith("imuhoi eval: warning:")]
+    for p, label in E.PROTOCOL_LABELS.items():  # a warning line per protocol with implausible frames
+        pooled = got["plausibility"][p]
+        lines = [ln for ln in warned if f"({label})" in ln]
+        assert len(lines) == (pooled["n_implausible"] > 0), (p, warned)
+        if lines:
+            assert f"{100 * pooled['implausible_share']:.1f} % of predicted frames implausible" in lines[0]
+            first = next(s for s in got["per_sequence"] if s["plausibility"][p]["n_implausible"])
+            assert f"{first['name']}: {P.describe(first['plausibility'][p])}" in lines[0]
     md = out.with_suffix(".md").read_text()
     assert "| Obj Err (cm) | HOI Err (cm) | Pos Err (cm) | Ang Err (deg) | Jitter (km/s³) | Trans Err (cm) |" in md
     assert "| Contact F1 L | Contact F1 R | Wrong hand |" in md
@@ -254,3 +283,43 @@ def test_bad_input_is_a_clear_error(setup, tmp_path):
     rc = cli.main(["eval", "--config", str(tmp_path / "missing.json"), "--data", str(tmp_path / "nope"),
                    "--out", str(tmp_path / "x.json")])  # fmt: skip
     assert rc == 2
+
+
+def test_plausibility_of_the_ground_truth_and_the_random_model(setup):
+    """The synthetic test sequences' ground truth flags nothing; the random-init model's own root
+    (an untrained Stage II integrates nonsense) does flag, so the blocks above are not all zero."""
+    for seq in setup["seqs"]:
+        _, block = P.check(seq.root, seq.joints, 30.0, seq.offsets)
+        assert block["n_implausible"] == 0, (seq.name, P.describe(block))
+    res = setup["res3"]
+    blocks = [s["plausibility"]["with_root"] for s in res["per_sequence"]]
+    assert res["plausibility"]["with_root"] == P.pool(blocks)
+    assert res["plausibility"]["with_root"]["n_implausible"] > 0
+
+
+def test_fill_batch_gives_the_same_results(setup):
+    """fill_batch=True pads the 3 sequences to a (4, 300) batch with a masked copy of the last one;
+    fill_batch=False with the same batch_size runs (3, 300) (the fixture's res3 program): every
+    number, per sequence and pooled, and the plausibility blocks agree."""
+    seqs, params = setup["seqs"], setup["params"]
+    kw = dict(batch_size=4, pad_multiple=300, progress=False, curves=True)
+    filled = E.evaluate(params, CFG, seqs, fill_batch=True, **kw)
+    plain = E.evaluate(params, CFG, seqs, fill_batch=False, **kw)
+    assert plain == setup["res3"]  # batch_size 4 > 3 sequences without filling: the (3, 300) batch
+    assert filled["n_frames"] == plain["n_frames"] and filled["n_sequences"] == 3
+    assert filled["plausibility"] == plain["plausibility"]
+    for p in E.PROTOCOLS:
+        for h in E.HEADS:
+            for k in E.RESULT_KEYS:
+                assert _close(filled["protocols"][p][h][k], plain["protocols"][p][h][k]), (p, h, k)
+                for sf, sp in zip(filled["per_sequence"], plain["per_sequence"]):
+                    assert _close(sf["protocols"][p][h][k], sp["protocols"][p][h][k]), (sf["name"], p, h, k)
+            assert filled["protocols"][p][h]["speed_ratio_bands"].keys() == plain["protocols"][p][h]["speed_ratio_bands"].keys()
+            for b, v in filled["protocols"][p][h]["speed_ratio_bands"].items():
+                assert v["frames"] == plain["protocols"][p][h]["speed_ratio_bands"][b]["frames"]
+                assert _close(v["ratio"], plain["protocols"][p][h]["speed_ratio_bands"][b]["ratio"])
+    for h in E.HEADS:
+        for k in E.CURVE_KEYS:
+            np.testing.assert_allclose(np.array(filled["curves"][h][k], float), np.array(plain["curves"][h][k], float),
+                                       rtol=RTOL, atol=TOL_CM)  # fmt: skip
+    np.testing.assert_array_equal(filled["curves"]["n_running"], plain["curves"]["n_running"])

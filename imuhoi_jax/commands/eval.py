@@ -149,6 +149,8 @@ def main(args) -> int:
     md.write_text(table)
     csv_path = E.write_per_sequence_csv(res, out.with_suffix(".per_sequence.csv"))
     print(table)
+    for line in plausibility_warnings(res):
+        print(f"imuhoi eval: warning: {line}", file=sys.stderr)
     written = [out, md, csv_path]
     if args.curves is not None:
         written.append(E.plot_curves(res["curves"], args.curves))
@@ -156,3 +158,22 @@ def main(args) -> int:
         print("note: random weights (--config); the numbers only show that the pipeline runs")
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def plausibility_warnings(res, n_named: int = 3) -> list:
+    """One line per protocol whose predictions have implausible frames (``res["plausibility"]``),
+    naming the first ``n_named`` flagged sequences with what flags them."""
+    from imuhoi_jax import evaluate as E
+    from imuhoi_jax.plausibility import describe
+
+    lines = []
+    for p, pooled in (res.get("plausibility") or {}).items():
+        if not pooled["n_implausible"]:
+            continue
+        flagged = [s for s in res["per_sequence"] if s["plausibility"][p]["n_implausible"]]
+        named = "; ".join(f"{s['name']}: {describe(s['plausibility'][p])}" for s in flagged[:n_named])
+        more = f"; and {len(flagged) - n_named} more sequences" if len(flagged) > n_named else ""
+        lines.append(f"{100 * pooled['implausible_share']:.1f} % of predicted frames implausible "
+                     f"({E.PROTOCOL_LABELS.get(p, p)}) in {len(flagged)} of {pooled['n_sequences']} sequences "
+                     f"(docs/metrics.md, Plausibility): {named}{more}")  # fmt: skip
+    return lines
