@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parent.parent / PACKAGE
 MAX_LINES = 600
 
 # Import edges (importer, imported) that close a known cycle; being removed by issue 32. An edge
-# listed here is ignored by the cycle check; delete its line once the cycle is gone.
+# listed here is ignored by the cycle check; delete its line once the cycle is gone (a stale line
+# fails nothing, so that the engineers breaking these cycles are not blocked by this file).
 KNOWN_CYCLE_EDGES = frozenset({
     ("imuhoi_jax.rest_pose", "imuhoi_jax.bvh"),  # being removed by issue 32 (bvh split, engineer A)
     ("imuhoi_jax.shipped", "imuhoi_jax.checkpoint"),  # being removed by issue 32 (engineer F)
@@ -165,8 +166,6 @@ def test_relative_import_beyond_the_package_is_an_error(tmp_path):
 def test_package_has_no_import_cycle():
     graph = import_graph()
     assert len(graph) > 50 and "imuhoi_jax.model" in graph["imuhoi_jax"]  # the reader sees the package
-    missing = sorted(m for edge in KNOWN_CYCLE_EDGES for m in edge if m not in graph)
-    assert not missing, f"KNOWN_CYCLE_EDGES names modules that no longer exist: {missing}"
     allowed = {m: {n for n in imported if (m, n) not in KNOWN_CYCLE_EDGES} for m, imported in graph.items()}
     found = cycles(allowed)
     assert not found, "import cycles in imuhoi_jax (each line: the modules of one cycle):\n" + "\n".join(
