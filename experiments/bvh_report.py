@@ -16,6 +16,13 @@ For every clip of ``<mocap>/cmu`` (CC rig) and ``<mocap>/bandai`` (Maya-style ri
 - **rest auto on CC**: the angle between each SMPL joint's rest rotation solved by ``--rest auto``
   and the shipped CC T-pose (a performer's real T-pose frame), worst over the CMU clips; and on
   the project's own SMPL export (a zero T-pose), ``auto``'s angle from the zero pose.
+
+``--jumps`` instead runs the jump cut of ``imuhoi convert bvh`` (``convert.bvh.clips_from_bvh``:
+``bvh.find_jumps`` / ``bvh.jump_parts``) over every clip of ``<mocap>/cmu`` (``--rigs cmu,bandai``
+for both) and reports what was cut or split and the largest root step per output frame (30 fps)
+of every sequence:
+
+    .venv/bin/python experiments/bvh_report.py --jumps [--json experiments/results/bvh_jumps.json]
 """
 
 from __future__ import annotations
@@ -88,13 +95,46 @@ def bandai_checks(name, r, acc):
         acc["walk_speed_normal"].append(float(np.median(vs[vs > 0.5])))
 
 
+def jump_report(files, fps: float = 30.0) -> dict:
+    """The jump cut over ``files``: per file its parts, dropped frames and the largest root step
+    (m per output frame) of each part; the worst step overall."""
+    from imuhoi_jax.convert.bvh import clips_from_bvh
+
+    out, worst = {}, (0.0, "")
+    for p in files:
+        clips = clips_from_bvh(p, fps=fps)
+        steps = {c.name: float(np.linalg.norm(np.diff(c.root, axis=0), axis=-1).max()) if c.n_frames > 1 else 0.0
+                 for c, _ in clips}
+        worst = max(worst, max((v, k) for k, v in steps.items()))
+        cut = [info["dropped_frames"] for _, info in clips if info["dropped_frames"]]
+        if cut:
+            out[p.name] = {"parts": {c.name: info["source_frames"] for c, info in clips},
+                           "dropped_frames": cut[0] if len(clips) == 1 else {c.name: i["dropped_frames"]
+                                                                              for c, i in clips}}
+    return {"files": len(files), "cut_or_split": out, "max_root_step_m": round(worst[0], 4),
+            "max_root_step_clip": worst[1], "fps": fps}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mocap", default="../shared/mocap")
     ap.add_argument("--json", default=None)
     ap.add_argument("--limit", type=int, default=None, help="first N clips per rig (a quick look)")
+    ap.add_argument("--jumps", action="store_true", help="report the jump cut instead (module docstring)")
+    ap.add_argument("--rigs", default="cmu", help="--jumps: the folders of --mocap to run (cmu, bandai)")
     a = ap.parse_args(argv)
     from tqdm import tqdm
+
+    if a.jumps:
+        report = {}
+        for folder in a.rigs.split(","):
+            files = sorted((Path(a.mocap) / folder).glob("*.bvh"))[: a.limit]
+            report[folder] = jump_report(tqdm(files, desc=folder, unit="clip"))
+            print(json.dumps({folder: report[folder]}, indent=1))
+        if a.json:
+            Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(a.json).write_text(json.dumps(report, indent=1) + "\n")
+        return 0
 
     fk = _jax_fk()
     root = Path(a.mocap)

@@ -221,7 +221,8 @@ def test_root_bound_is_9_m_per_s():
     and 41 (60 fps: 0.15 m)."""
     c = bvh.read_bvh(CC)
     info = bvh.retarget(c)["info"]
-    step_cm = bvh.ROOT_SPEED_MAX_M_S * c.frame_time / info["scale_to_m"]
+    assert bvh.ROOT_SPEED_MAX_M_S == 9.0  # docs/real-motion.md
+    step_cm = 9.0 * c.frame_time / info["scale_to_m"]
     for k, jumps in ((0.99, 0), (1.01, 1)):
         fr = c.frames.copy()
         fr[:, :3] = fr[0, :3]
