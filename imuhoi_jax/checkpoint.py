@@ -28,10 +28,7 @@ import jax
 import numpy as np
 
 from .distributed import to_host
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint or weights folder that cannot be used as asked."""
+from .shipped import CheckpointError, announce_license, resolve
 
 
 def _ocp():
@@ -167,7 +164,6 @@ def load_weights(directory):
     """Load weights: a folder, or the name of shipped weights (``imuhoi weights`` lists them;
     :func:`imuhoi_jax.shipped.resolve`). -> (params, ModelConfig). Raises CheckpointError on any problem."""
     from .model import ModelConfig, init_params
-    from .shipped import announce_license, resolve
 
     d = resolve(directory)
     announce_license(d)

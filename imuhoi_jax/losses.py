@@ -1,7 +1,9 @@
-"""Loss primitives shared by the curriculum stages (DESIGN section 6, the paper's Sec. 3.5).
+"""Loss primitives and the stages' loss terms (DESIGN section 6, the paper's Sec. 3.5).
 
 All are pure, jit-able and mask-aware: ``mask`` is (T,) or (B, T) bool/float over frames and is
 broadcast over the trailing feature axes; a masked mean divides by the number of valid *elements*.
+``stage1_terms``, ``stage2_terms``, ``stage3_terms``: the unweighted terms of each stage's outputs
+against a sampler batch (B, W, ...), shared by every model family (``imuhoi_jax.family``).
 """
 
 from __future__ import annotations
@@ -9,6 +11,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from . import stage2 as S2
+from .body import forward_kinematics
 
 
 def masked_mean(x, mask=None):
@@ -103,3 +108,96 @@ def fit_temperature(logits, labels, lo: float = 0.05, hi: float = 20.0, iters: i
             a, c = c, d
             d = a + g * (b - a)
     return float(np.exp((a + b) / 2))
+
+
+# ------------------------------------------------------------------------------ stage terms
+def backward_vel(p, fps):
+    """(B, T, ..., 3) -> backward-difference velocity, zero at t = 0."""
+    return jnp.concatenate([jnp.zeros_like(p[:, :1]), jnp.diff(p, axis=1)], 1) * fps
+
+
+def stage1_terms(s1, mcfg, tcfg, batch, mask, vmask) -> dict:
+    """Stage I loss terms (unweighted) of Stage I's outputs (batched)."""
+    fps = mcfg.fps
+    terms = {}
+    terms["obj_vel"] = huber(s1["obj_vel"], backward_vel(batch["obj_pos"], fps), vmask)
+    terms["hand_vel"] = huber(s1["hand_vel"], backward_vel(batch["joints"][:, :, 20:22], fps), vmask)
+    contact = batch["contact"].astype(jnp.float32)
+    if tcfg.use_focal:
+        terms["contact"] = focal_loss(s1["contact_logits"], contact, mask, tcfg.focal_alpha, tcfg.focal_gamma)
+    else:
+        terms["contact"] = bce_with_logits(s1["contact_logits"], contact, mask)
+    if mcfg.contact_moving_logit:
+        terms["moving"] = bce_with_logits(s1["moving_logit"], batch["obj_moving"].astype(jnp.float32), mask)
+    if tcfg.use_integral:
+        terms["integral"] = integral_consistency(s1["obj_vel"], batch["obj_pos"], fps, tcfg.integral_k, mask)
+    if mcfg.use_stationarity_gate:
+        g = jnp.clip(s1["stationarity"], 1e-4, 1 - 1e-4)
+        y = batch["obj_moving"].astype(jnp.float32)
+        terms["stationarity"] = masked_mean(-(y * jnp.log(g) + (1 - y) * jnp.log(1 - g)), mask)
+    return terms
+
+
+def stage2_terms(s2, root, batch, mask, vmask, fps) -> dict:
+    """Stage II loss terms (unweighted) of a body trajectory (batched): the Stage II outputs, or
+    a baseline backbone's (a term is computed when its output is present: joint_vel,
+    root_vel_local, root_vel, foot_contact_logits; reduced_pose_6d, joints_rel and root always)."""
+    terms = {}
+    pelvis = batch["imu_ori"][:, :, 0]  # the frame the poser works in (clean signal)
+    if "joint_vel" in s2:
+        vt = jax.vmap(lambda j, r: S2.velocity_targets(j, r, fps))(batch["joints"], pelvis)
+        terms["joint_vel"] = mse(s2["joint_vel"], vt, vmask)
+    gt_global = jax.vmap(lambda o, p, r: forward_kinematics(o, p, r)[0])(batch["offsets"], batch["pose"], batch["root"])
+    terms["reduced_pose"] = mse(s2["reduced_pose_6d"], S2.reduced_pose_targets(gt_global), mask)
+    rv_world, rv_local = jax.vmap(lambda r, R: S2.root_velocity_targets(r, R, fps))(batch["root"], pelvis)
+    if "root_vel_local" in s2:
+        terms["root_vel_local"] = mse(s2["root_vel_local"], rv_local, vmask)
+    if "root_vel" in s2:
+        terms["root_vel_world"] = mse(s2["root_vel"], rv_world, vmask)
+    terms["root_trans"] = l2_dist(root, batch["root"], mask)
+    wrists = s2["joints_rel"][:, :, 20:22] + root[:, :, None]
+    terms["wrist"] = l2_dist(wrists, batch["joints"][:, :, 20:22], mask[..., None])
+    if "foot_contact_logits" in s2:
+        terms["foot_contact"] = bce_with_logits(s2["foot_contact_logits"], batch["foot_contact"].astype(jnp.float32), mask)
+    return terms
+
+
+def stage3_terms(s3, joints_rel, root, batch, mask, vmask, fps) -> dict:
+    """Stage III loss terms (unweighted) of Stage III's outputs on a body (joints_rel, root; batched)."""
+    gt = batch["obj_pos"]
+    contact = batch["contact"]
+    terms = {}
+    terms["obj_trans"] = l2_dist(s3["obj_pos"], gt, mask)
+    terms["obj_trans_imu"] = l2_dist(s3["obj_pos_imu"], gt, mask)
+    wrists = joints_rel[:, :, 20:22] + root[:, :, None]
+    R_O = batch["obj_imu_ori"]
+    d_gt = jnp.einsum("btji,btsj->btsi", R_O, gt[:, :, None] - batch["joints"][:, :, 20:22])  # paper Eq. (4)
+    len_gt = jnp.sqrt(jnp.sum(d_gt**2, -1) + 1e-12)
+    cmask = jnp.logical_and(contact, mask[..., None])  # (B, T, 2)
+    terms["offset_dir"] = masked_mean(1.0 - jnp.sum(s3["offset_dir"] * d_gt / len_gt[..., None], -1), cmask)
+    terms["offset_len"] = masked_mean(jnp.abs(s3["offset_len"] - len_gt), cmask)
+    fk = jnp.stack([s3["obj_pos_fk_left"], s3["obj_pos_fk_right"]], 2)
+    hoi_pred = jnp.einsum("btji,btsj->btsi", R_O, fk - wrists)
+    terms["hoi_offset"] = masked_mean(jnp.sqrt(jnp.sum((hoi_pred - d_gt) ** 2, -1) + 1e-12), cmask)
+    v_pred = backward_vel(s3["obj_pos"], fps)
+    terms["vel_consistency"] = l2_dist(v_pred, backward_vel(gt, fps), vmask)
+    a_pred = backward_vel(v_pred, fps)
+    amask = vmask.at[:, 1].set(False)
+    terms["acc_consistency"] = l2_dist(a_pred, backward_vel(backward_vel(gt, fps), fps), amask)
+    terms["gate_smooth"] = temporal_smoothness(s3["gate_weights"], mask)
+    terms["fk_smooth"] = temporal_smoothness(fk.reshape(*fk.shape[:2], 6), mask)
+    target = gate_branch_target(contact)
+    terms["gate_branch"] = masked_mean(-jnp.sum(target * jnp.log(s3["gate_weights"] + 1e-8), -1), mask)
+    return terms
+
+
+def gate_branch_target(contact):
+    """What the gate should weigh, from the ground-truth contact: a holding hand's FK branch (both
+    halves in a two-hand hold: the object is rigid in either hand), the IMU branch when no hand
+    holds (the object rests or flies: nothing but its IMU follows it). An error-based target
+    (softmax of the branches' errors) was tried first and taught the gate to follow a nearby hand
+    it was not holding (docs/model.md). contact (..., 2) bool -> (..., 3) over (L, R, IMU)."""
+    c = contact.astype(jnp.float32)
+    none = 1.0 - jnp.max(c, -1, keepdims=True)
+    t = jnp.concatenate([c, none], -1)
+    return t / jnp.sum(t, -1, keepdims=True)

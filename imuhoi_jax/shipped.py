@@ -20,6 +20,12 @@ from pathlib import Path
 
 PACKAGE = "imuhoi_jax._weights"
 
+
+class CheckpointError(RuntimeError):
+    """A checkpoint or weights folder that cannot be used as asked (``imuhoi_jax.checkpoint``
+    re-exports it; defined here so that this module needs nothing of checkpoint's)."""
+
+
 # the first line of a LICENSE file -> its SPDX identifier (anything else is shown as written)
 _SPDX = {
     "mit license": "MIT",
@@ -65,8 +71,6 @@ def newest() -> str:
     """The name of the newest shipped weights (the last in sort order): ``imuhoi demo``'s default."""
     n = names()
     if not n:
-        from .checkpoint import CheckpointError
-
         raise CheckpointError(f"no shipped weights found (looked for {PACKAGE} with importlib.resources and in "
                               "the checkout's weights/); pass --weights FOLDER")  # fmt: skip
     return n[-1]
@@ -99,8 +103,6 @@ def path(name: str) -> Path:
     """The folder of the shipped weights ``name`` (CheckpointError naming the shipped ones if unknown)."""
     if name in names():
         return root() / name
-    from .checkpoint import CheckpointError
-
     raise CheckpointError(f"{name}: no shipped weights of that name ({_listing()})")
 
 
@@ -114,8 +116,6 @@ def resolve(spec) -> Path:
     s = os.fspath(spec)
     if s in names():
         return root() / s
-    from .checkpoint import CheckpointError
-
     raise CheckpointError(f"{s}: no such weights folder and no shipped weights of that name ({_listing()})")
 
 

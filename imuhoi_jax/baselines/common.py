@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections import namedtuple
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -68,6 +69,8 @@ class BaselineConfig:
     LSTM layers. TIP: tip_window past frames attended per layer, model width tip_dim, tip_heads,
     tip_layers, MLP width tip_mlp. "*" head: obj_hidden, obj_layers.
     """
+
+    family: ClassVar[str] = "baseline"  # its model family (``imuhoi_jax.family``), not a field
 
     backbone: str = "transpose"
     variant: str = "star"

@@ -1,4 +1,5 @@
-"""Baseline models as a whole: parameters, apply, the evaluation parts, the loss terms, weights.
+"""Baseline models as a whole: parameters, apply, the evaluation parts, the loss terms, weights;
+``FAMILY``, the baselines' ``family.ModelFamily`` (what ``train`` and ``evaluate`` call).
 
     bcfg = BaselineConfig(backbone="transpose", variant="star")
     params = init_params(jax.random.PRNGKey(0), bcfg)   # {"backbone", "obj_head"} or {"backbone", "stage1", "stage3"}
@@ -18,11 +19,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import imuhoi_family as IH
+from .. import losses as L
 from .. import model
+from ..family import ModelFamily
 from . import common as C
 from . import dip, globalpose, tip, transpose
 
 MODULES = {"dip": dip, "transpose": transpose, "tip": tip, "globalpose": globalpose}
+# loss terms only baselines have (kept out of train.DEFAULT_WEIGHTS so the main model's saved
+# configs are unchanged); TrainConfig.weights may override them
+EXTRA_WEIGHTS = {"leaf_joints": 1.0, "all_joints": 1.0, "gravity": 1.0}
 
 
 def init_params(key, bcfg: C.BaselineConfig) -> dict:
@@ -121,8 +128,6 @@ def _rel_joint_targets(batch, joints):
 def extra_backbone_terms(out, batch, mask):
     """The backbone-specific loss terms (unweighted): leaf_joints, all_joints (TransPose /
     GlobalPose position stages, MSE), gravity (GlobalPose, mean 1 - cos over its three estimates)."""
-    from .. import losses as L
-
     terms = {}
     if "leaf_joints" in out:
         terms["leaf_joints"] = L.mse(out["leaf_joints"], _rel_joint_targets(batch, transpose.LEAF_JOINTS), mask)
@@ -138,8 +143,6 @@ def star_terms(o, wrists, batch, mask, vmask, fps, integral_k: int = 5):
     """The "*" head's HOI losses (unweighted): obj_vel (Huber on the velocity), obj_trans (position,
     integrated from S0), hoi_offset (‖(p̂_O - p̂_H) - (p_O - p_H)‖ on contact frames, the backbone's
     wrists), integral (k-frame displacement consistency)."""
-    from .. import losses as L
-
     gt = batch["obj_pos"]
     v_gt = jnp.concatenate([jnp.zeros_like(gt[:, :1]), jnp.diff(gt, axis=1)], 1) * fps
     cmask = jnp.logical_and(batch["contact"], mask[..., None])
@@ -153,30 +156,117 @@ def star_terms(o, wrists, batch, mask, vmask, fps, integral_k: int = 5):
     }
 
 
+def stage_subtrees(bcfg: C.BaselineConfig, stage: str) -> tuple:
+    """The top-level keys ``stage`` trains: backbone, obj_head, stage1 ("1"), stage3 ("3")."""
+    return {**C.STAGES, "1": ("stage1",), "3": ("stage3",)}[stage]
+
+
+def _weight(w, name):
+    return w[name] if name in w else EXTRA_WEIGHTS[name]
+
+
+def stage_terms(params, bcfg: C.BaselineConfig, tcfg, stage: str, batch, key=None) -> dict:
+    """The unweighted loss terms of ``stage`` on a sampler batch (B, W, ...). backbone: the Stage
+    II terms where the outputs agree (DIP, which learns no root, is scored on the ground-truth
+    root, without root_trans) plus its own (``extra_backbone_terms``); obj_head: ``star_terms`` on
+    the frozen backbone's wrists; "1" / "3": Stage I / Stage III's terms on the backbone's body."""
+    if stage not in stages_for(bcfg):
+        raise ValueError(f"stage {stage!r} does not apply to a {bcfg.variant} baseline (stages: {stages_for(bcfg)})")
+    mc = bcfg.model  # Stage I / III (and fps, acc_scale)
+    x, init, mask, vmask = IH.training_inputs(mc, tcfg, batch, key)
+    fps = mc.fps
+    terms = {}
+    run1 = jax.vmap(lambda x, i: model.run_stage1(params, mc, x, i))
+    offline = stage == "backbone"  # DIP trains bidirectionally on whole windows
+    body = jax.vmap(lambda x, i: backbone_apply(params["backbone"], bcfg, x, i, offline))(x, init)
+    if stage == "backbone":
+        if has_translation(bcfg):
+            terms.update(L.stage2_terms(body, body["root"], batch, mask, vmask, fps))
+        else:  # DIP: no learned root; its pose is scored on the ground-truth root (root_trans = 0)
+            body_pose = {k: v for k, v in body.items() if k not in ("root_vel", "root_vel_local")}
+            terms.update(L.stage2_terms(body_pose, batch["root"], batch, mask, vmask, fps))
+            terms.pop("root_trans")
+        terms.update(extra_backbone_terms(body, batch, mask))
+    else:
+        body = jax.tree.map(jax.lax.stop_gradient, body)
+    if stage == "obj_head":
+        o = jax.vmap(lambda x, i: C.obj_head_apply(params["obj_head"], bcfg, x, i))(x, init)
+        terms.update(star_terms(o, body["joints_rel"][:, :, 20:22] + body["root"][:, :, None], batch, mask,
+                                vmask, fps, tcfg.integral_k))  # fmt: skip
+    if stage == "1":
+        terms.update(L.stage1_terms(run1(x, init), mc, tcfg, batch, mask, vmask))
+    if stage == "3":
+        s1 = jax.tree.map(jax.lax.stop_gradient, run1(x, init))
+        s3 = jax.vmap(lambda x, i, a, j, r: model.run_stage3(params, mc, x, i, a, j, r))(
+            x, init, s1, body["joints_rel"], body["root"])  # fmt: skip
+        terms.update(L.stage3_terms(s3, body["joints_rel"], body["root"], batch, mask, vmask, fps))
+    return terms
+
+
+def stage_loss(params, bcfg: C.BaselineConfig, tcfg, stage: str, batch, key):
+    """-> (weighted total, {term: unweighted}) of ``stage_terms``; weights ``tcfg.weights``, then
+    ``EXTRA_WEIGHTS`` for the backbone-only terms."""
+    terms = stage_terms(params, bcfg, tcfg, stage, batch, key)
+    return sum(_weight(tcfg.weights, k) * v for k, v in terms.items()), terms
+
+
+def validation_terms(params, bcfg: C.BaselineConfig, tcfg, batch) -> dict:
+    """Every stage's terms without augmentation. -> {stage: {term: value}} (one program)."""
+    return {stage: stage_terms(params, bcfg, tcfg, stage, batch) for stage in stages_for(bcfg)}
+
+
 # ----------------------------------------------------------------------------------- weights
+def config_from_meta(meta: dict) -> C.BaselineConfig:
+    """A saved ``{"model": ModelConfig dict, "baseline": other fields}`` -> BaselineConfig."""
+    if "baseline" not in meta:
+        raise ValueError("no 'baseline' entry: these are the main model's weights (load them with checkpoint.load_weights)")
+    return C.BaselineConfig.from_dict({**meta["baseline"], "model": meta.get("model", {})})
+
+
+def meta_of(bcfg: C.BaselineConfig) -> dict:
+    """Inverse of ``config_from_meta`` (the layout of a baseline's weights ``config.json``)."""
+    d = bcfg.to_dict()
+    return {"model": d.pop("model"), "baseline": d}
+
+
 def load_weights(directory):
     """Weights written by ``train.train`` for a baseline config. -> (params, BaselineConfig)."""
-    from ..checkpoint import CheckpointError, load_params
+    from ..checkpoint import CheckpointError
+    from ..family import load_weights as load_family
 
     d = Path(directory)
     cfg_path = d / "config.json"
     if not cfg_path.exists():
         raise CheckpointError(f"{d}: no config.json (is this a weights folder?)")
-    meta = json.loads(cfg_path.read_text())
-    if "baseline" not in meta:
+    if "baseline" not in json.loads(cfg_path.read_text()):
         raise CheckpointError(f"{cfg_path}: no 'baseline' entry: these are the main model's weights "
                               "(load them with checkpoint.load_weights)")  # fmt: skip
-    try:
-        bcfg = C.BaselineConfig.from_dict({**meta["baseline"], "model": meta.get("model", {})})
-    except Exception as e:
-        raise CheckpointError(f"{cfg_path}: not a valid baseline config: {e}") from e
-    abstract = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), bcfg))
-    return load_params(d, abstract), bcfg
+    return load_family(d)
 
 
 def load_any_weights(directory):
-    """Main-model or baseline weights. -> (params, ModelConfig | BaselineConfig)."""
-    from ..checkpoint import load_weights as load_main
+    """Main-model or baseline weights (a folder or a shipped name). -> (params, ModelConfig |
+    BaselineConfig). ``family.load_weights``."""
+    from ..family import load_weights as load_family
 
-    meta = json.loads((Path(directory) / "config.json").read_text()) if (Path(directory) / "config.json").exists() else {}
-    return load_weights(directory) if "baseline" in meta else load_main(directory)
+    return load_family(directory)
+
+
+FAMILY = ModelFamily(
+    name="baseline",
+    extra_weights=EXTRA_WEIGHTS,
+    config_from_meta=config_from_meta,
+    meta_of=meta_of,
+    init_params=init_params,
+    stages=stages_for,
+    default_stages=default_stages,
+    stage_subtrees=stage_subtrees,
+    frozen_leaves=lambda bcfg: IH.frozen_leaves(bcfg.model),
+    stage_loss=stage_loss,
+    validation_terms=validation_terms,
+    stage_groups=lambda bcfg, stage: (stage,),
+    after_stage=lambda params, bcfg, tcfg, stage, val_batches: IH.after_stage(params, bcfg.model, tcfg, stage, val_batches),
+    eval_parts=eval_parts,
+    heads=lambda bcfg: bcfg.heads,
+    has_translation=has_translation,
+)
