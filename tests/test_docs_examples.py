@@ -39,11 +39,11 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SKIP = re.compile(r"<!-- docs-test: skip \((.+)\) -->")
 FENCE = re.compile(r"^\s*```")
 ENV_VENV = "IMUHOI_DOCS_TEST_VENV"
-# docs files that other engineers are changing for issue 31 while this test was written, and what
-# failed in them then (not xfail for good: remove an entry once its file passes; XPASS shows it)
+# a docs file nobody edits for issue 31 (docs/results.md, the history) fails both checks: its bash
+# block of training commands (line 317) needs the docs-test skip line. Remove the entry once it
+# passes (the XPASS shows it).
 PENDING_NAMES = {"results.md": "its bash block of `imuhoi train --config experiments/...` needs the docs-test skip line"}
-PENDING_RUNS = PENDING_NAMES | {
-    "real-motion.md": "engineer A's file: line 10, the `convert bvh` synopsis with placeholders, is in a ```bash block"}
+PENDING_RUNS = PENDING_NAMES
 
 
 def _docs_params(pending: dict) -> list:
@@ -170,8 +170,10 @@ def test_examples_name_only_shipped_weights_and_no_checkout_paths(doc):
         if words & outside or "tests/fixtures" in c.text or (c.skip is None and "experiments/" in c.text):
             bad.append(f"{c.file}:{c.line}: {c.text}")
     plain = extract(re.sub(r"^([ \t]*)```[ \t]*$", r"\1```bash", doc.read_text(encoding="utf-8"), flags=re.M), doc.name)
+    # (console output such as "imuhoi infer: warning: ..." is no command)
     bad += [f"{doc.name}:{c.line}: in a ``` block without bash: {c.text}" for c in plain
-            if (c.line, c.text) not in {(k.line, k.text) for k in commands(doc)}]
+            if (c.line, c.text) not in {(k.line, k.text) for k in commands(doc)}
+            and not re.match(r"imuhoi [\w-]*: ", c.text)]
     assert bad == [], "examples that need the checkout or that the docs test cannot see"
 
 
