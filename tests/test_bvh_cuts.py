@@ -124,6 +124,16 @@ def test_rest_auto_falls_back_with_a_recorded_reason(tmp_path, capsys):
     assert _fk_err(c, bvh.retarget(c)) < TARGET_FK_M
 
 
+def test_a_zero_length_link_through_a_rotating_joint_converts(tmp_path, capsys):
+    """Neck -> Neck1 -> Head all at one place: the neck link (corrected towards the head where a
+    rotating joint sits between, bvh.retarget step 3) has no length, so nothing to correct."""
+    _mb_with(tmp_path, ["Neck1", "Head"])
+    rc, out, err = _cli(capsys, "--root", tmp_path / "in", "--out", tmp_path / "o")
+    assert rc == 0, err
+    info = _manifest(tmp_path / "o")["clips"]["degenerate"]
+    assert info["rest"].startswith("auto: T-pose solved") and info["fk_err_max_m"] < TARGET_FK_M
+
+
 def test_rest_auto_refuses_a_rig_with_no_height_in_one_line(tmp_path, capsys):
     _mb_with(tmp_path, ["Spine", "Spine1", "Neck1", "Head", "LeftUpLeg", "RightUpLeg", "LeftLeg", "RightLeg",
                         "LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase"])
@@ -193,6 +203,21 @@ def test_spliced_take_splits_the_clip(tmp_path, capsys):
         ref = bvh.retarget(bvh.sub_clip(c, a, b), skeleton="cc")
         np.testing.assert_allclose(clip.pose, ref["pose"], atol=1e-9)
         np.testing.assert_allclose(clip.root, ref["root"], atol=1e-9)
+
+
+def test_parts_keep_the_files_rest_frame(tmp_path):
+    """--rest FRAME names a frame of the file, also for a part that does not hold it: the second
+    take's rotations are those of the unspliced clip on the same rest (frame 5)."""
+    def splice(frames, c):
+        frames[40:, 0] += 100.0
+        return frames
+
+    p = _cc_variant(tmp_path, "splice.bvh", splice)
+    parts = convert_bvh.clips_from_bvh(p, rest=5)
+    whole = bvh.retarget(bvh.read_bvh(CC), rest=5)
+    assert [i["rest"] for _, i in parts] == ["frame 5 of the file"] * 2
+    np.testing.assert_allclose(parts[1][0].pose, whole["pose"][20:40], atol=1e-9)
+    np.testing.assert_allclose(parts[0][0].pose, whole["pose"][:20], atol=1e-9)
 
 
 def test_pose_glitch_in_the_middle_is_cut_and_an_end_bind_pose_too(tmp_path):

@@ -52,9 +52,11 @@ def add_arguments(p):
                    "Dataset) | smpl (this project's export) | MAP.json ({SMPL joint: BVH joint or null for a "
                    "joint the rig lacks}) (default auto, from the joint names)")
     g.add_argument("--rest", default=None, help="bvh: the rest (T-pose) reference: auto (the zero pose if it "
-                   "is a T-pose, else a T-pose solved from the rig) | zero | FRAME (an index of the clip) | "
+                   "is a T-pose, else a T-pose solved from the rig; where the rig cannot be solved, the zero "
+                   "pose, said on the console and in the manifest) | zero | FRAME (an index of the clip) | "
                    "REST.bvh (frame 0 of a file of the same rig) (default: cc -> the shipped CC T-pose, "
-                   "every other rig -> auto)")
+                   "every other rig -> auto). Frames where the body jumps (a bind pose, a spliced take) are "
+                   "cut or split off: manifest dropped_frames, docs/real-motion.md")
     g.add_argument("--translation", default="auto", choices=("auto", "replace", "add"),
                    help="bvh: position channels are the joint's whole local translation (replace: Maya-style "
                    "rigs) or an addition to OFFSET (add) (default auto: decided per file from the joints "
