@@ -198,9 +198,10 @@ def test_infer_reports_the_mtw_examples_implausible_frames(tmp_path):
     the shipped model with the standing rest state as S0: the predicted legs fold up under a
     pelvis at standing height, the whole body off the floor for the 2 s. The warning says it,
     the prediction file carries flags that a recomputation from its own root and joints gives."""
-    ids = ("00B421E6", "00B421ED", "00B42268")
-    slots = ("pelvis", "left_lower_leg", "right_lower_leg", "head", "left_forearm", "right_forearm", "object")
-    (tmp_path / "S.json").write_text(json.dumps(dict(zip(slots, ids + ids + ids[:1]))))
+    pelvis, left, right = "00B421E6", "00B421ED", "00B42268"  # the map of docs/metrics.md's figures
+    m = {"pelvis": pelvis, "left_lower_leg": left, "right_lower_leg": right, "head": pelvis, "left_forearm": left,
+         "right_forearm": right, "object": right}  # fmt: skip
+    (tmp_path / "S.json").write_text(json.dumps(m))
     r = _cli("import-imu", "--format", "xsens-mt", "--input", str(FIX / "imu_exports" / "xsens-mtw-opensense"),
              "--map", "S.json", "--out", "mtw.npz", cwd=tmp_path)  # fmt: skip
     assert r.returncode == 0, r.stderr
