@@ -171,6 +171,42 @@ def prepare(params, cfg, x, init, gt_obj_pos, root_override=None, return_aux: bo
     return (fx, aux) if return_aux else fx
 
 
+def prepare_from_outputs(params, cfg, outputs, init, gt_obj_pos, return_aux: bool = False):
+    """``prepare`` from the ``model.run`` outputs of the same sequence (its fusion head, under the
+    protocol analysed: ``root_override`` passed to ``model.run``) instead of running Stages I-III
+    again: the same functions of the same inputs (``model.run`` = ``run_stage1``, ``run_stage2``,
+    ``run_stage3``), so a program that already ran the model (``imuhoi demo``'s animations) needs
+    no second compile. outputs: ``model.Outputs`` or its ``to_numpy()`` dict, (T, ...) per field.
+    -> as ``prepare``."""
+    out = outputs.to_numpy() if hasattr(outputs, "to_numpy") else dict(outputs)
+    if cfg.head != "fusion":
+        raise ValueError(f"prepare_from_outputs: the outputs' obj_pos is the {cfg.head!r} head; the analysis needs "
+                         "the fusion head (use prepare)")  # fmt: skip
+    T = int(np.shape(out["gate_logits"])[0])
+    gt = np.asarray(gt_obj_pos, np.float32)
+    if gt.shape != (T, 3):
+        raise ValueError(f"gt_obj_pos: expected shape ({T}, 3), found {gt.shape}")
+    if not np.isfinite(gt).all():
+        raise ValueError("gt_obj_pos: contains NaN/Inf; the analysis needs a ground-truth object trajectory")
+    f = lambda k: jnp.asarray(out[k], jnp.float32)  # noqa: E731
+    p3 = params["stage3"]
+    fx = Fixed(
+        z=f("gate_logits"), contact_logits=f("contact_logits"), prior=f("contact_prior"),
+        p_left=f("obj_pos_fk_left"), p_right=f("obj_pos_fk_right"), obj_vel=f("obj_vel"),
+        p0=jnp.asarray(init.obj_pos, jnp.float32), gt_obj_pos=jnp.asarray(gt), obj_pos_imu_only=f("obj_pos_imu_only"),
+        model_obj_pos=f("obj_pos"), beta=jnp.asarray(p3["beta"], jnp.float32), tau=jnp.asarray(p3["tau"], jnp.float32),
+        dt=1.0 / cfg.fps, contact_cap=bool(cfg.gate_contact_cap),
+    )  # fmt: skip
+    if not return_aux:
+        return fx
+    phys = {k[len("phys_"):]: out[k] for k in out if k.startswith("phys_")}
+    aux = {"stage1": {"phys": phys, "contact_prob": out["contact_prob"]}, "joints_rel": out["joints_rel"],
+           "root": out["root"], "root_vel": out["root_vel"], "root_vel_learned": out["root_vel_learned"]}  # fmt: skip
+    if "offset_len" in out:
+        aux["offset_len"] = out["offset_len"]
+    return fx, aux
+
+
 # ------------------------------------------------------------------------------ the program
 def _zeros(fx: Fixed, n: int):
     return jnp.zeros(fx.z.shape[:-1] + (n,), fx.z.dtype)
@@ -367,11 +403,13 @@ def counterfactuals(fx: Fixed, contact=None, beta=None, tau=None, eps: float = G
 
 # ------------------------------------------------------------------------------ everything
 def analyze(params, cfg, seq, window: int = 150, betas=DEFAULT_BETAS, taus=DEFAULT_TAUS,
-            protocol: str = "with_root", gt_prior_eps: float = GT_PRIOR_EPS, progress=None):  # fmt: skip
+            protocol: str = "with_root", gt_prior_eps: float = GT_PRIOR_EPS, progress=None, outputs=None):  # fmt: skip
     """All analyses for one sequence with ground truth (a ``data.Sequence`` or a mapping with the
     schema-1 keys; needs the IMU keys, pose, root, obj_pos, and contact for the GT-prior run).
     protocol: "with_root" (the model's root) or "without_root" (the ground-truth root drives the
-    wrists of Stage III). progress: optional callable(str) told before each step.
+    wrists of Stage III). progress: optional callable(str) told before each step. outputs: the
+    ``model.run`` outputs of this sequence under this protocol when they are at hand (an animation
+    ran it): Stages I-III are then taken from them (``prepare_from_outputs``), not run again.
 
     -> (results: JSON-able dict (see docs/analysis.md), arrays: dict of numpy arrays for the
     figures and ``analysis.npz``)."""
@@ -386,11 +424,12 @@ def analyze(params, cfg, seq, window: int = 150, betas=DEFAULT_BETAS, taus=DEFAU
     contact = seq_field(seq, "contact")
     say("Stage I, II and the Stage III heads")
     init = inputs.init_from_ground_truth(seq)
-    x = inputs.prepare_inputs(seq, cfg, init)
-    root = None
-    if protocol == "without_root":
-        root = seq_field(seq, "root")
-    fx, aux = prepare(params, cfg, x, init, gt_pos, root, return_aux=True)
+    if outputs is not None:
+        fx, aux = prepare_from_outputs(params, cfg, outputs, init, gt_pos, return_aux=True)
+    else:
+        x = inputs.prepare_inputs(seq, cfg, init)
+        root = seq_field(seq, "root") if protocol == "without_root" else None
+        fx, aux = prepare(params, cfg, x, init, gt_pos, root, return_aux=True)
     phys_arrays = physics_arrays(aux, seq, float(cfg.fps))
     T = fx.n_frames
     beta, tau = float(fx.beta), float(fx.tau)

@@ -217,6 +217,30 @@ def test_bad_input_is_a_clear_error(setup):
         analysis.prepare(setup["params"], setup["cfg"], setup["x"], setup["init"], np.zeros((5, 3)))
 
 
+def test_prepare_from_model_run_outputs_equals_prepare(setup):
+    """``imuhoi demo`` analyses the outputs of the model.run program its animations ran: the same
+    Fixed (every field) and physics arrays as analysis's own Stage I-III program."""
+    params, cfg, seq, init = setup["params"], setup["cfg"], setup["seq"], setup["init"]
+    out = jax.jit(model.run, static_argnums=1)(params, cfg, setup["x"], init)
+    fx, aux = analysis.prepare_from_outputs(params, cfg, out, init, seq.obj_pos, return_aux=True)
+    ref = setup["fx"]
+    for name in ("z", "contact_logits", "prior", "p_left", "p_right", "obj_vel", "p0", "gt_obj_pos",
+                 "obj_pos_imu_only", "model_obj_pos", "beta", "tau"):  # fmt: skip
+        np.testing.assert_allclose(np.asarray(getattr(fx, name)), np.asarray(getattr(ref, name)), atol=2e-6,
+                                   err_msg=name)  # fmt: skip
+    assert (fx.dt, fx.contact_cap) == (ref.dt, ref.contact_cap)
+    pa, pa_ref = (analysis.physics_arrays(a, seq, cfg.fps) for a in (aux, setup["aux"]))
+    assert set(pa) == set(pa_ref) and "phys_residual" in pa
+    for k in pa_ref:
+        np.testing.assert_allclose(pa[k], pa_ref[k], atol=2e-6, err_msg=k)
+    fx2 = analysis.prepare_from_outputs(params, cfg, out.to_numpy(), init, seq.obj_pos)  # the numpy dict too
+    np.testing.assert_array_equal(np.asarray(fx2.z), np.asarray(fx.z))
+    with pytest.raises(ValueError, match="fusion head"):
+        analysis.prepare_from_outputs(params, model.ModelConfig(**TINY, head="fk_only"), out, init, seq.obj_pos)
+    with pytest.raises(ValueError, match="gt_obj_pos"):
+        analysis.prepare_from_outputs(params, cfg, out, init, np.zeros((5, 3)))
+
+
 def test_cli_analyze_end_to_end(setup, tmp_path):
     from PIL import Image
 

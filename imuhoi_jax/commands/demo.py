@@ -111,7 +111,9 @@ def main(args) -> int:
         print(table + "\n")
     seq = test[0]
     shown = [seq] + ([max(real, key=lambda q: (q.contact.any(1).mean() > 0.2, q.n_frames))] if real else [])
-    run = jax.jit(model.run, static_argnums=1)  # one program for both: inputs padded to one length
+    # one program for both, and its outputs are the analysis's Stages I-III of the first: the
+    # sensor samples are padded to one length
+    run = jax.jit(model.run, static_argnums=1)
     T_pad = E.padded_length(max(s.n_frames for s in shown))
     preds = [_predict(run, params, cfg, s, T_pad) for s in shown]
     np.savez(out / f"pred_{seq.name}.npz", **preds[0])
@@ -128,7 +130,7 @@ def main(args) -> int:
         long = load_split(data, "long")
         lres = E.evaluate(params, cfg, long, protocols=("with_root",), progress=progress, curves=True)
     if not args.quick:
-        results, arrays = analysis.analyze(params, cfg, seq)
+        results, arrays = analysis.analyze(params, cfg, seq, outputs=preds[0])  # the model ran on seq above
     drawer.join()
     if "error" in pictures:
         raise pictures["error"]
@@ -149,21 +151,24 @@ def main(args) -> int:
     return 0
 
 
+SENSOR_KEYS = ("imu_acc", "imu_ori", "obj_imu_acc", "obj_imu_ori")  # the schema-1 arrays the model reads
+
+
 def _predict(run, params, cfg, seq, T_pad: int) -> dict:
-    """``run`` (jitted ``model.run``) on ``seq`` with its inputs padded to ``T_pad`` frames (the
-    last frame repeated), cut back to its own frames: the model is causal, so frame t depends on
-    frames <= t only (tests/test_packaging.py checks this) and every length shares one program."""
-    import jax
+    """``run`` (jitted ``model.run``) on ``seq`` with its sensor samples padded to ``T_pad`` frames
+    (the last frame repeated), cut back to its own frames: the input preparation and the model are
+    causal, so frame t depends on frames <= t only (tests/test_packaging.py checks this) and every
+    length shares one program (and one ``inputs.prepare_inputs`` program).
+    -> ``model.Outputs.to_numpy()``, T frames."""
     import numpy as np
 
     from imuhoi_jax import inputs
 
     init = inputs.init_from_ground_truth(seq)
-    x = inputs.prepare_inputs(seq, cfg, init)
     T = seq.n_frames
     idx = np.minimum(np.arange(T_pad), T - 1)
-    xp = jax.tree.map(lambda a: np.asarray(a)[idx], x)
-    pred = run(params, cfg, xp, init).to_numpy()
+    x = inputs.prepare_inputs({k: np.asarray(getattr(seq, k))[idx] for k in SENSOR_KEYS}, cfg, init)
+    pred = run(params, cfg, x, init).to_numpy()
     return {k: (v[:T] if np.ndim(v) and np.shape(v)[0] == T_pad else v) for k, v in pred.items()}
 
 
