@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
+import importlib.metadata
 import os
 import re
 import shlex
@@ -195,8 +196,14 @@ def _env(venv: Path, home: Path) -> dict:
 
 def _build_venv(tmp: Path) -> Path:
     """The wheel of this checkout in a fresh venv that borrows the running interpreter's dependencies."""
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp / "wheel"),
-          str(ROOT)])  # fmt: skip
+    # the running environment's setuptools when it meets pyproject's build requirement (no network,
+    # seconds); else pip's isolated build, which fetches one
+    try:
+        own = int(importlib.metadata.version("setuptools").split(".")[0]) >= 77
+    except (importlib.metadata.PackageNotFoundError, ValueError):
+        own = False
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", *(["--no-build-isolation"] if own else []), "-q",
+          "-w", str(tmp / "wheel"), str(ROOT)])  # fmt: skip
     (whl,) = (tmp / "wheel").glob("imuhoi_jax-*.whl")
     venv = tmp / "v"
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
