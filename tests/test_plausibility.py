@@ -108,6 +108,12 @@ def test_pelvis_height_against_the_standing_height():
         flags = P.frame_flags(root, joints, FPS, h)
         assert flags["pelvis_low"].all() == low and flags["pelvis_low"].any() == low, y
         assert flags["pelvis_high"].all() == high and flags["pelvis_high"].any() == high, y
+    # the bound scales with the body: a pelvis at 0.3 m is below a deep squat of a body standing at
+    # 1.2 m (0.336 m) and above that of one standing at 0.9 m (0.252 m)
+    root = np.tile([0.0, 0.3, 0.0], (T, 1))
+    joints = root[:, None] + _rest_joints()[None] * np.array([1.0, 0.0, 1.0])
+    assert P.frame_flags(root, joints, FPS, 1.2)["pelvis_low"].all()
+    assert not P.frame_flags(root, joints, FPS, 0.9)["pelvis_low"].any()
 
 
 def test_floating_longer_than_a_jump():
@@ -173,7 +179,7 @@ def test_block_round_trips_through_json_and_pools():
 
 def test_mocap_ground_truth_flags_nothing():
     """The fixtures' real mocap (Bandai run / walk / wave, CMU 005_15), converted: no frame flags.
-    With ../shared, 248 Bandai clips and the CMU clips but subject 3 (walking over obstacles:
+    With ../shared, 247 Bandai clips and the CMU clips but subject 3 (walking over obstacles:
     standing on them reads as floating) flag none either (docs/metrics.md)."""
     files = [FIX / "bvh" / f"{n}_cut.bvh" for n in ("bandai_run_active_001", "bandai_walk_normal_001",
                                                   "bandai_wave-right-hand_elderly_001", "cmu_005_15")]  # fmt: skip
