@@ -7,6 +7,7 @@ Sizes are tiny; the family's losses are jitted once per stage, the reference pat
 
 import ast
 import dataclasses
+import json
 from pathlib import Path
 
 import jax
@@ -82,13 +83,15 @@ def _one_sequence(cfg):
     init = inputs.InitState(pose=b["pose"][0, 0], root=b["root"][0, 0], offsets=b["offsets"][0], joints=b["joints"][0, 0],
                             joint_vel=np.zeros((24, 3), np.float32), obj_pos=b["obj_pos"][0, 0],
                             obj_rot=b["obj_imu_ori"][0, 0], obj_vel=np.zeros(3, np.float32))  # fmt: skip
-    frames = inputs.Frame(imu_acc=b["imu_acc"][0], imu_ori=b["imu_ori"][0], obj_acc=b["obj_imu_acc"][0], obj_ori=b["obj_imu_ori"][0])
+    frames = inputs.Frame(imu_acc=b["imu_acc"][0], imu_ori=b["imu_ori"][0], obj_acc=b["obj_imu_acc"][0],
+                          obj_ori=b["obj_imu_ori"][0])  # fmt: skip
     return inputs.make_inputs(frames, init, cfg.acc_scale), init
 
 
 def test_families_are_found_by_config_and_by_saved_meta():
     assert F.family_of(MCFG).name == "imuhoi" and F.family_of(CONFIGS["baseline"][0]).name == "baseline"
-    assert F.family_of_meta({"model": {}}).name == "imuhoi" and F.family_of_meta({"model": {}, "baseline": {}}).name == "baseline"
+    assert F.family_of_meta({"model": {}}).name == "imuhoi"
+    assert F.family_of_meta({"model": {}, "baseline": {}}).name == "baseline"
     assert TrainConfig().model_family().name == "imuhoi"
     tc = TrainConfig(model=TINY_MODEL, baseline={"backbone": "dip", "variant": "plugin", **TINY_BASELINE})
     assert tc.model_family().name == "baseline" and tc.network_config() == CONFIGS["baseline"][1]
@@ -195,6 +198,26 @@ def test_imuhoi_joint_loss_is_stage2_plus_stage3_terms(family_losses, reference,
     for name, v in want.items():
         assert float(terms[name]) == pytest.approx(float(v), rel=TOL, abs=1e-6), name
     assert float(total) == pytest.approx(sum(tc.weights[n] * float(v) for n, v in want.items()), rel=TOL)
+
+
+def test_baseline_validation_is_each_stage_loss(batch):
+    """The loop's validation of a baseline stage (one program for all its stages, weighted with
+    the family's extra weights under the config's) equals that stage's own loss without
+    augmentation; ``--stage`` runs the family's curriculum up to the stage."""
+    from imuhoi_jax.commands.train import curriculum_until
+    from imuhoi_jax.train import _stage_fns, stage_losses
+
+    bl = {"backbone": "transpose", "variant": "star", **TINY_BASELINE}
+    tc = TrainConfig(model=TINY_MODEL, baseline=bl, augment={}, weights={"leaf_joints": 3.0},
+                     stages={"backbone": {"steps": 1}, "obj_head": {"steps": 1}})  # fmt: skip
+    bcfg = tc.network_config()
+    assert bcfg == CONFIGS["baseline"][0] and curriculum_until(tc, "backbone") == ("backbone",)
+    params = F.family_of(bcfg).init_params(jax.random.PRNGKey(1), bcfg)
+    own = jax.jit(lambda p, b: {st: stage_losses(p, bcfg, tc, st, b, None) for st in ("backbone", "obj_head")})(params, batch)
+    assert float(own["backbone"][0]) > float(own["backbone"][1]["leaf_joints"]) * 3.0 > 0  # the override counts
+    tj = json.dumps(tc.to_dict(), sort_keys=True)
+    for st in ("backbone", "obj_head"):
+        assert _stage_fns(bcfg, tj, st)[2](params, batch) == pytest.approx(float(own[st][0]), rel=1e-5), st
 
 
 # ------------------------------------------------------------------------------ the loop knows no family

@@ -1,6 +1,7 @@
-"""`imuhoi train`: curriculum training (stages 1, 2, 3, joint) over ``train.train``, on one device,
-data parallel over several (``--devices``), or over several processes / hosts (``--coordinator``,
-``--num-processes``, ``--process-id``: ``jax.distributed``; docs/distributed.md)."""
+"""`imuhoi train`: curriculum training (stages 1, 2, 3, joint; a baseline config's own) over
+``train.train``, on one device, data parallel over several (``--devices``), or over several
+processes / hosts (``--coordinator``, ``--num-processes``, ``--process-id``: ``jax.distributed``;
+docs/distributed.md)."""
 
 HELP = "curriculum training: stage 1, 2, 3, joint (checkpointed, resumable; data parallel over devices and hosts)"
 EXAMPLE = ("imuhoi train --config experiments/configs/synthetic.json --workdir runs/synth --stage all --devices all\n"
@@ -26,8 +27,10 @@ def add_arguments(p):
     p.add_argument("--config", required=True, help="training config (.json or .toml; see experiments/configs/)")
     p.add_argument("--workdir", required=True, help="run folder: config.json, checkpoints/, log.jsonl, loss PNGs, weights/ "
                    "(in a multi-host run: a folder every host sees)")
-    p.add_argument("--stage", default="all", choices=["1", "2", "3", "joint", "all"],
-                   help="run the curriculum up to this stage (earlier stages are restored from --workdir, or run first when missing), or all (default)")
+    p.add_argument("--stage", default="all", choices=["1", "2", "3", "joint", "backbone", "obj_head", "all"],
+                   help="run the curriculum up to this stage (earlier stages are restored from --workdir, or run first "
+                        "when missing), or all (default). IMU-HOI: 1, 2, 3, joint; a baseline config: its stages "
+                        "(backbone, obj_head; plug-in: 1, backbone, 3; docs/baselines.md)")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoints in --workdir after a kill")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--devices", type=_devices, metavar="N|all",
@@ -42,6 +45,15 @@ def add_arguments(p):
                    help="memory for decoded sequences per split; the files are read on demand (default 256)")
 
 
+def curriculum_until(cfg, stage: str) -> tuple:
+    """The config's curriculum (its model family's ``default_stages``) up to ``stage``: a single
+    stage needs the earlier ones' results, which are restored from the workdir (or run first)."""
+    order = cfg.model_family().default_stages(cfg.network_config(), cfg.init_from)
+    if stage not in order:
+        raise ValueError(f"--stage {stage}: not a stage of this config's curriculum {order}")
+    return order[: order.index(stage) + 1]
+
+
 def main(args) -> int:
     import sys
 
@@ -50,14 +62,10 @@ def main(args) -> int:
 
     try:
         distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-        from imuhoi_jax.train import STAGE_ORDER, TrainConfig, train
+        from imuhoi_jax.train import TrainConfig, train
 
         cfg = TrainConfig.load(args.config)
-        if args.stage == "all":
-            stages = STAGE_ORDER
-        else:
-            # a single stage needs the earlier ones' results: they are restored from this workdir
-            stages = STAGE_ORDER[: STAGE_ORDER.index(args.stage) + 1]
+        stages = None if args.stage == "all" else curriculum_until(cfg, args.stage)
         train(cfg, args.workdir, stages=stages, resume=args.resume or args.stage != "all",
               progress=not args.no_progress, devices=args.devices, cache_mb=args.cache_mb)
     except (ValueError, FileNotFoundError, CheckpointError) as e:
