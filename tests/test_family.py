@@ -73,6 +73,29 @@ def test_family_implements_the_whole_interface(name):
         assert s1 is None or s1["contact_prob"].shape == (20, 2)
 
 
+def test_imuhoi_eval_parts_are_evaluates_model_parts(params):
+    """What ``evaluate.model_parts`` computes for IMU-HOI today (so it can become
+    ``family_of(cfg).eval_parts``): Stage I, the body, the root and every head on a given root."""
+    from imuhoi_jax import evaluate as E
+
+    x, init = _one_sequence(MCFG)
+    root = jnp.asarray(init.root)[None].repeat(20, 0) + 0.1  # objects re-run on another root
+
+    def both(p):
+        fam = F.get("imuhoi")
+        return [_parts_on(parts, root) for parts in (E.model_parts(p, MCFG, x, init), fam.eval_parts(p, MCFG, x, init))]
+
+    got, want = jax.jit(both)(params)
+    assert jax.tree.structure(got) == jax.tree.structure(want)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=TOL, atol=1e-6)
+
+
+def _parts_on(parts, root):
+    s1, body, root_pred, objects = parts
+    return s1["contact_prob"], body["joints_rel"], body["global_rot"], root_pred, objects(root)
+
+
 def _parts(fam, params, cfg, x, init):
     s1, body, root, objects = fam.eval_parts(params, cfg, x, init)
     return s1, {k: body[k] for k in ("joints_rel", "global_rot")}, root, objects(root)
@@ -213,10 +236,11 @@ def test_baseline_validation_is_each_stage_loss(batch):
     bcfg = tc.network_config()
     assert bcfg == CONFIGS["baseline"][0] and curriculum_until(tc, "backbone") == ("backbone",)
     params = F.family_of(bcfg).init_params(jax.random.PRNGKey(1), bcfg)
-    own = jax.jit(lambda p, b: {st: stage_losses(p, bcfg, tc, st, b, None) for st in ("backbone", "obj_head")})(params, batch)
+    stages = ("backbone", "obj_head")
+    own = jax.jit(lambda p, b: {st: stage_losses(p, bcfg, tc, st, b, None) for st in stages})(params, batch)
     assert float(own["backbone"][0]) > float(own["backbone"][1]["leaf_joints"]) * 3.0 > 0  # the override counts
     tj = json.dumps(tc.to_dict(), sort_keys=True)
-    for st in ("backbone", "obj_head"):
+    for st in stages:
         assert _stage_fns(bcfg, tj, st)[2](params, batch) == pytest.approx(float(own[st][0]), rel=1e-5), st
 
 
