@@ -40,16 +40,8 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SKIP = re.compile(r"<!-- docs-test: skip \((.+)\) -->")
 FENCE = re.compile(r"^\s*```")
 ENV_VENV = "IMUHOI_DOCS_TEST_VENV"
-# a docs file nobody edits for issue 31 (docs/results.md, the history) fails both checks: its bash
-# block of training commands (line 317) needs the docs-test skip line. Remove the entry once it
-# passes (the XPASS shows it).
-PENDING_NAMES = {"results.md": "its bash block of `imuhoi train --config experiments/...` needs the docs-test skip line"}
-PENDING_RUNS = PENDING_NAMES
-
-
-def _docs_params(pending: dict) -> list:
-    return [pytest.param(p, id=p.name, marks=[pytest.mark.xfail(reason=pending[p.name], strict=False)]
-                         if p.name in pending else []) for p in DOCS]  # fmt: skip
+def _docs_params() -> list:
+    return [pytest.param(p, id=p.name) for p in DOCS]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -159,7 +151,7 @@ def test_the_docs_have_runnable_commands():
     assert sum(map(len, runnable.values())) >= 20
 
 
-@pytest.mark.parametrize("doc", _docs_params(PENDING_NAMES))
+@pytest.mark.parametrize("doc", _docs_params())
 def test_examples_name_only_shipped_weights_and_no_checkout_paths(doc):
     """A skipped example too must not name weights left out of the wheel or the tests' fixtures; one
     that runs must not need experiments/ either; and no shell example hides in a plain ``` block."""
@@ -232,7 +224,7 @@ def venv(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("doc", _docs_params(PENDING_RUNS))
+@pytest.mark.parametrize("doc", _docs_params())
 def test_docs_commands_run_from_the_installed_wheel(doc, venv, tmp_path):
     todo = [c for c in commands(doc) if c.skip is None and not is_examples_step(c)]
     if not todo:
