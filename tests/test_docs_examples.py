@@ -40,6 +40,8 @@ DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SKIP = re.compile(r"<!-- docs-test: skip \((.+)\) -->")
 FENCE = re.compile(r"^\s*```")
 ENV_VENV = "IMUHOI_DOCS_TEST_VENV"
+
+
 def _docs_params() -> list:
     return [pytest.param(p, id=p.name) for p in DOCS]
 
