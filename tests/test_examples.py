@@ -2,7 +2,7 @@
 
 The written files must equal the package data (and, for the vendor exports, the tests' own
 fixtures byte for byte), the importers must read each of them with the map written beside it,
-and `convert bvh` must convert walk.bvh. The generic CSV is checked against the DOT export it was
+and `convert bvh` must convert walk.bvh. The generic CSV is checked against the DOT fixture it was
 rewritten from: both imports give the same sequence.
 """
 
@@ -22,6 +22,10 @@ FIX = ROOT / "tests" / "fixtures"
 # the exports of tests/fixtures/imu_exports, under the names of the conventions file (issue 31)
 EXPORTS = {"xsens-dot-realtime": "xsens-dot-realtime", "xsens-dot-offline": "xsens-dot-offline",
            "xsens-mtw": "xsens-mtw-opensense"}  # fmt: skip
+# shipped whole (5.9 s, the wearer moves: `imuhoi infer` reports implausible frames on it), where the
+# fixture keeps its first 1.5 s
+WHOLE = ("xsens-dot-realtime",)
+SHARED = ROOT.parent / "shared"
 
 
 def _tree(d: Path) -> dict:
@@ -40,8 +44,14 @@ def test_written_files_are_the_package_data_and_the_fixtures(written, capsys):
     assert got == _tree(ASSETS)
     for dst, src in EXPORTS.items():  # the vendor exports: the fixtures' bytes, every file of each folder
         fix = {f"{dst}/{k}": v for k, v in _tree(FIX / "imu_exports" / src).items()}
-        assert fix and {k: v for k, v in got.items() if k.startswith(dst + "/") and k in fix} == fix
-        assert {k for k in got if k.startswith(dst + "/")} - set(fix) == {f"{dst}/SENSORS.json"}
+        assert fix and {k for k in got if k.startswith(dst + "/")} - set(fix) == {f"{dst}/SENSORS.json"}
+        for k, v in fix.items():  # the DOT real-time example is the whole recording the fixture starts
+            assert got[k] == v or (dst in WHOLE and got[k].startswith(v) and len(got[k]) > len(v)), k
+    for dst in WHOLE:  # the whole recording as the vendor's app wrote it (where ../shared is here)
+        full = SHARED / "imu-exports" / EXPORTS[dst]
+        if full.is_dir():
+            assert {k: v for k, v in got.items() if k.startswith(dst + "/") and k.endswith(".csv")} == \
+                {f"{dst}/{k}": v for k, v in _tree(full).items()}
     assert got["LICENSE-source-repo.txt"] == (FIX / "imu_exports" / "LICENSE-source-repo.txt").read_bytes()
     readme = got["README.md"].decode()
     assert "mocap.cs.cmu.edu. The database was created with funding from NSF EIA-0196217." in readme
@@ -78,8 +88,8 @@ def test_a_file_in_place_of_the_folder_is_one_line(tmp_path, capfd):
     assert "\n" not in err and "not a folder" in err
 
 
-# (format, input, map, frames): 1.43 s of synced DOT at 60 Hz; 2 s of offline DOT (align start); 2 s of MTw
-IMPORTS = [("xsens-dot", "xsens-dot-realtime", "xsens-dot-realtime/SENSORS.json", 44),
+# (format, input, map, frames): 5.8 s of synced DOT at 60 Hz (a sensor with a 0.73 s gap); 2 s of offline DOT (align start); 2 s of MTw
+IMPORTS = [("xsens-dot", "xsens-dot-realtime", "xsens-dot-realtime/SENSORS.json", 176),
            ("xsens-dot", "xsens-dot-offline", "xsens-dot-offline/SENSORS.json", 60),
            ("xsens-mt", "xsens-mtw", "xsens-mtw/SENSORS.json", 60),
            ("csv", "generic.csv", "generic-SENSORS.json", 44)]  # fmt: skip
@@ -97,9 +107,9 @@ def test_import_imu_reads_each_example(written, tmp_path, capfd, fmt, inp, smap,
 
 
 @pytest.mark.filterwarnings("ignore:one file feeds several slots")
-def test_generic_csv_is_the_dot_export_rewritten(written):
+def test_generic_csv_is_the_dot_fixture_rewritten(written):
     m = json.loads((written / "xsens-dot-realtime" / "SENSORS.json").read_text())
-    dot, rd = sensors.import_imu("xsens-dot", written / "xsens-dot-realtime", m)
+    dot, rd = sensors.import_imu("xsens-dot", FIX / "imu_exports" / "xsens-dot-realtime", m)  # the first 1.5 s
     gen, rg = sensors.import_imu("csv", written / "generic.csv", json.loads((written / "generic-SENSORS.json").read_text()))
     for f in ("imu_ori", "imu_acc", "obj_imu_ori", "obj_imu_acc"):
         np.testing.assert_allclose(getattr(gen, f), getattr(dot, f), atol=1e-6, err_msg=f)
