@@ -291,6 +291,42 @@ def test_gate_follows_prior_when_z_zero():
                                   np.tile([0.0, 0.0, 1.0], (4, 1)))  # fmt: skip
 
 
+def _gate_ref(z, pi, beta, tau, head, cap=None):
+    """Paper Eq. (8) per frame in numpy (the last axis), with the head switch and the contact cap."""
+    lg = (z + beta * np.log(pi + 1e-6)) / max(tau, 1e-3)
+    if head == "imu_only":
+        return np.broadcast_to([0.0, 0.0, 1.0], z.shape)
+    if head == "fk_only":
+        e = np.exp(lg[..., :2] - lg[..., :2].max(-1, keepdims=True))
+        return np.concatenate([e / e.sum(-1, keepdims=True), np.zeros_like(lg[..., :1])], -1)
+    w = np.exp(lg - lg.max(-1, keepdims=True))
+    w /= w.sum(-1, keepdims=True)
+    if cap is not None:
+        fk = w[..., :2] * cap
+        w = np.concatenate([fk, 1.0 - fk.sum(-1, keepdims=True)], -1)
+    return w
+
+
+@pytest.mark.parametrize("head", ["fusion", "fk_only", "imu_only", "capped"])
+def test_gate_weights_on_one_frame_and_on_batches(head):
+    """The gate on one frame (``model.step``: shapes (3,)) and on a batch of sequences (B, T, 3)
+    (training's vmap sees (T, 3), evaluation batches) equals the per-frame formula; tau below 1e-3
+    is clipped there, never divided by."""
+    rng = np.random.default_rng(4)
+    z, pi = rng.normal(0, 2, (2, 5, 3)), rng.dirichlet(np.ones(3), (2, 5))
+    cap = rng.random((2, 5, 2)) if head == "capped" else None
+    h = "fusion" if head == "capped" else head
+    for beta, tau in ((2.0, 0.7), (1.5, 1e-5)):
+        ref = _gate_ref(z, pi, beta, tau, h, cap)
+        got = stage3.gate_weights(jnp.asarray(z), jnp.asarray(pi), beta, tau, h, None if cap is None else jnp.asarray(cap))
+        np.testing.assert_allclose(np.asarray(got), ref, rtol=2e-5, atol=1e-6)
+        one = stage3.gate_weights(jnp.asarray(z[1, 3]), jnp.asarray(pi[1, 3]), beta, tau, h,
+                                  None if cap is None else jnp.asarray(cap[1, 3]))  # fmt: skip
+        np.testing.assert_allclose(np.asarray(one), ref[1, 3], rtol=2e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="head: expected one of .* found 'fk'"):
+        stage3.gate_weights(jnp.asarray(z), jnp.asarray(pi), 1.0, 1.0, "fk")
+
+
 def test_contact_prior_and_foot_weight():
     p = jnp.array([[0.9, 0.2], [0.1, 0.3], [0.5, 0.5]])
     np.testing.assert_allclose(stage1.contact_prior(p), [[0.9, 0.2, 0.1], [0.1, 0.3, 0.7], [0.5, 0.5, 0.5]], atol=1e-7)
