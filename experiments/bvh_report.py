@@ -65,7 +65,7 @@ def fk_error(clip, r, fk) -> float:
     names = [n for n in body.JOINT_NAMES if n in r["info"]["mapped"]]
     js = [body.JOINT_NAMES.index(n) for n in names]
     idx = [clip.index(r["info"]["mapped"][n]) for n in names]
-    C = bvh._axis_to_y(np.eye(3)["xyz".index(r["info"]["up_axis"][-1])] * (-1 if r["info"]["up_axis"][0] == "-" else 1))
+    C = bvh.axis_to_y(np.eye(3)["xyz".index(r["info"]["up_axis"][-1])] * (-1 if r["info"]["up_axis"][0] == "-" else 1))
     P = r["info"]["scale_to_m"] * np.einsum("ij,ftj->fti", C, P[:, idx])
     J = fk(r)[:, js]
     P = P - (P[0, 0] - J[0, 0])

@@ -83,20 +83,20 @@ def _motion_arrays(pred, offsets=None):
 def write_bvh(pred, path, fps: float | None = None, offsets=None) -> None:
     """Write ``pred`` (a mapping with ``pose`` (T, 24, 3, 3) local, ``root`` (T, 3), and
     ``joints`` (T, 24, 3) or ``offsets`` (24, 3)) as BVH (module docstring), atomically; the text
-    itself is ``bvh.smpl_clip`` + ``bvh.write_bvh``, the inverse of the project's BVH importer."""
+    itself is ``bvh_file.smpl_clip`` + ``bvh_file.write_bvh``, the inverse of the project's BVH importer."""
     import os
 
-    from . import bvh
+    from . import bvh_file
 
     pose, root, off = _motion_arrays(pred, offsets)
     fps = float(pred.get("fps", 30.0) if fps is None else fps)
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps: expected a positive number, found {fps}")
-    clip = bvh.smpl_clip(off, pose, root, fps, order=BVH_ORDER)
+    clip = bvh_file.smpl_clip(off, pose, root, fps, order=BVH_ORDER)
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        bvh.write_bvh(tmp, clip)
+        bvh_file.write_bvh(tmp, clip)
         os.replace(tmp, path)
     finally:
         if tmp.exists():

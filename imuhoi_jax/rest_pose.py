@@ -1,6 +1,6 @@
 """A T-pose for rigs whose zero pose is not one (``imuhoi convert bvh --rest auto``).
 
-`bvh.retarget` expresses SMPL rotations relative to a rest pose of the rig, so the rest must be
+`retarget.retarget` expresses SMPL rotations relative to a rest pose of the rig, so the rest must be
 SMPL's: a T-pose facing +Z, left at +X, palms down. Many rigs record none: the Bandai Namco
 files' zero pose lays every bone along its parent's X axis and no clip holds a T-pose.
 
@@ -41,6 +41,8 @@ from __future__ import annotations
 import numpy as np
 
 from . import body
+from .bvh_kinematics import axis_to_y, bvh_forward_kinematics, fk_from_local, local_transforms
+from .skeletons import present_parents, rest_frame
 from .synth_motion import R_to_aa, min_rot
 
 TPOSE_TOL_DEG = 20.0  # the zero-pose T-pose test's tolerance on every bone direction
@@ -134,11 +136,9 @@ def _anchor(idx, j):
 
 
 def _frames(clip):
-    from . import bvh
-
     stride = max(1, clip.n_frames // MAX_FRAMES)
-    rot, trans = bvh.local_transforms(clip, clip.frames[::stride])
-    return bvh._fk_from_local(clip, rot, trans)
+    rot, trans = local_transforms(clip, clip.frames[::stride])
+    return fk_from_local(clip, rot, trans)
 
 
 def _up_axis(idx, P) -> np.ndarray:
@@ -156,10 +156,8 @@ def _up_axis(idx, P) -> np.ndarray:
 
 def zero_pose_is_tpose(clip, idx, tol_deg: float = TPOSE_TOL_DEG) -> tuple[bool, str]:
     """Is the rig's zero pose a T-pose? -> (verdict, the first failed check or "")."""
-    from . import bvh
-
-    fr, _ = bvh.rest_frame(clip, "zero")
-    _, P = bvh.bvh_forward_kinematics(clip, fr)
+    fr, _ = rest_frame(clip, "zero")
+    _, P = bvh_forward_kinematics(clip, fr)
     P = P[0]
     p = {n: P[idx[i]] for n, i in J.items() if idx[i] is not None}
     eps = _eps(clip)
@@ -234,10 +232,8 @@ def _hinge_axis(clip, idx, G, P, owner: str, child: str):
 def solve_tpose(clip, idx) -> tuple[np.ndarray, np.ndarray, dict]:
     """A T-pose of the rig (module docstring). idx: (24,) BVH joint per SMPL joint or None.
     -> (Gr (J, 3, 3) global rest rotations, Pr (J, 3) rest positions, info)."""
-    from .bvh import _axis_to_y, present_parents
-
     G, P = _frames(clip)
-    C = _axis_to_y(_up_axis(idx, P))  # file world -> Y up; targets below are in that frame
+    C = axis_to_y(_up_axis(idx, P))  # file world -> Y up; targets below are in that frame
     trans = clip.offsets  # the rest: every joint at its OFFSET
     smpl_of = {b: j for j, b in enumerate(idx) if b is not None}
     hinge = {}
@@ -317,12 +313,10 @@ def rest_auto(clip, idx):
     cannot run (`RestSolveError`, a floating-point error, a non-finite or improper result), the
     zero pose with the reason in ``info["fallback"]`` (and the description).
     -> (Gr (J, 3, 3), Pr (J, 3), description, info)."""
-    from . import bvh
-
-    fr, _ = bvh.rest_frame(clip, "zero")
+    fr, _ = rest_frame(clip, "zero")
     ok, why = zero_pose_is_tpose(clip, idx)
     if ok:
-        Gr, Pr = bvh.bvh_forward_kinematics(clip, fr)
+        Gr, Pr = bvh_forward_kinematics(clip, fr)
         return Gr[0], Pr[0], "auto: zero pose (a T-pose)", {}
     try:
         with np.errstate(divide="raise", invalid="raise", over="raise"):
@@ -337,6 +331,6 @@ def rest_auto(clip, idx):
         reason = f"the T-pose solve failed: {type(e).__name__}: {e}"
     else:
         return Gr, Pr, f"auto: T-pose solved from the rig (zero pose: {why})", info
-    Gr, Pr = bvh.bvh_forward_kinematics(clip, fr)
+    Gr, Pr = bvh_forward_kinematics(clip, fr)
     return (Gr[0], Pr[0], f"auto: zero pose, a fallback ({reason}; zero pose: {why})",
             {"fallback": f"zero pose: {reason}"})

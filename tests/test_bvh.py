@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from imuhoi_jax import body, bvh
+from imuhoi_jax.bvh_file import _depth_first
 from imuhoi_jax.convert.common import Resampler
 
 FIXTURE = Path(__file__).parent / "fixtures" / "bvh" / "cmu_005_15_cut.bvh"
@@ -76,7 +77,7 @@ def _bvh_joints(clip, r, fps=30.0):
             out[:, j] = P[:, clip.index(r["info"]["mapped"][n])] * r["info"]["scale_to_m"]
     ax = r["info"]["up_axis"]
     e = np.eye(3)["xyz".index(ax[-1])] * (-1.0 if ax.startswith("-") else 1.0)
-    out = out @ bvh._axis_to_y(e).T
+    out = out @ bvh.axis_to_y(e).T
     return out - (out[0, 0] - r["joints"][0, 0])
 
 
@@ -367,8 +368,8 @@ def _drop_joints(clip, drop):
         if not ends[i] and i not in new_parent:
             names.append(f"{n}_end"), new_parent.append(i), offs.append(np.array([0.0, 0.05, 0.0]))
             ends.append(True), chans.append(())
-    return bvh._depth_first(bvh.BVHClip("<drop>", names, new_parent, np.asarray(offs), chans, ends,
-                                        np.concatenate(cols, 1), clip.frame_time))
+    return _depth_first(bvh.BVHClip("<drop>", names, new_parent, np.asarray(offs), chans, ends,
+                                    np.concatenate(cols, 1), clip.frame_time))
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -555,3 +556,36 @@ def test_cli_convert_bvh_bandai_and_mixed(tmp_path):
     r = _convert(src, out2)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and not out2.exists()
     assert "walk.bvh:1:" in r.stderr and "'left_elbow'" in r.stderr and "LowerArm_L" in r.stderr
+
+
+# ------------------------------------------------------------------------------ the module split
+BVH_MODULES = ("bvh", "bvh_clip", "bvh_file", "bvh_translation", "bvh_kinematics", "bvh_cuts", "skeletons",
+               "retarget", "rest_pose")
+
+
+def _private_uses(source: str) -> list:
+    """``from .m import _x`` and ``m._x`` in ``source`` (a module reaching into another's privates)."""
+    import ast
+
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.module != "__future__":
+            out += [f"line {node.lineno}: from {node.module} import {a.name}" for a in node.names
+                    if a.name.startswith("_")]
+        elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.attr.startswith("_") \
+                and not node.attr.startswith("__") and node.value.id not in ("self", "np"):
+            out.append(f"line {node.lineno}: {node.value.id}.{node.attr}")
+    return out
+
+
+def test_private_uses_reader():
+    src = "from . import a\nfrom .b import _c, d\nx = a._e + a.f + np._g\ndef f(self):\n    return self._h\n"
+    assert _private_uses(src) == ["line 2: from b import _c", "line 3: a._e"]
+
+
+def test_bvh_modules_use_only_each_others_public_names():
+    """The BVH modules (and rest_pose, which once took bvh's ``_axis_to_y`` and ``_fk_from_local``)
+    import no private name from one another and reach into no module's privates."""
+    root = Path(bvh.__file__).parent
+    found = {m: _private_uses((root / f"{m}.py").read_text()) for m in BVH_MODULES}
+    assert not any(found.values()), {m: f for m, f in found.items() if f}

@@ -91,7 +91,7 @@ def options_from_args(args):
 def _main_bvh(args) -> int:
     import sys
 
-    from imuhoi_jax.bvh import BVHError
+    from imuhoi_jax.bvh_clip import BVHError
     from imuhoi_jax.convert import bvh
 
     try:

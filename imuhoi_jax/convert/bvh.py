@@ -1,15 +1,15 @@
 """`imuhoi convert bvh`: BVH motion (any rig: Character Creator, CMU MotionBuilder-friendly, Rokoko,
 Xsens MVN, the project's own export, or a user joint map) -> one schema-1 sequence per clip.
 
-Each clip is retargeted to SMPL-24 (``imuhoi_jax.bvh.retarget``), then either composed into an HOI
+Each clip is retargeted to SMPL-24 (``imuhoi_jax.retarget.retarget``), then either composed into an HOI
 sequence (``objects="compose"``: ``imuhoi_jax.compose``, a catalogue object picked up where a hand
 goes) or written as body motion with a static object away from the body and no contact
 (``objects="none"``); the IMUs are synthesised (DESIGN section 3) with the chosen noise. All clips
 are read and converted before anything is written: a bad file leaves the output folder untouched.
 
-**Jump cuts** (`bvh.jump_parts`): where the root or a joint moves further between two frames than
+**Jump cuts** (`bvh_cuts.jump_parts`): where the root or a joint moves further between two frames than
 a body can (a bind pose in frame 0, a spliced take), the clip is cut: pieces shorter than
-`bvh.MIN_PART_S` go, the longer ones become sequences of their own (``NAME_part1``, ...), each
+`bvh_cuts.MIN_PART_S` go, the longer ones become sequences of their own (``NAME_part1``, ...), each
 retargeted on its own frames. ``manifest["clips"][name]["dropped_frames"]`` lists the file's frames
 a sequence does not hold, ``[[first, last, reason], ...]`` (file frames, inclusive; DESIGN section
 13), ``"source_frames"`` the ones it holds.
@@ -22,8 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import bvh as B
 from .. import data, dataset, imu
+from ..bvh_cuts import jump_parts, sub_clip
+from ..bvh_file import read_bvh
+from ..retarget import retarget
+from ..skeletons import rest_frame
 
 
 def _files(root) -> list[Path]:
@@ -42,7 +45,7 @@ def clip_from_bvh(path, skeleton="auto", rest=None, height=None, fps: float = 30
     """A BVH file -> (``realmotion.Clip``, retarget info), the whole file (no jump cut)."""
     from ..realmotion import Clip
 
-    r = B.retarget(B.read_bvh(path, translation), skeleton=skeleton, rest=rest, fps=fps, height=height)
+    r = retarget(read_bvh(path, translation), skeleton=skeleton, rest=rest, fps=fps, height=height)
     name = data_name(Path(path).stem)
     return Clip(name, "bvh", "", "test", r["pose"], r["root"], r["offsets"], float(fps)), r["info"]
 
@@ -50,7 +53,7 @@ def clip_from_bvh(path, skeleton="auto", rest=None, height=None, fps: float = 30
 def _part_rest(bc, rest):
     """The rest of a part of ``bc``: a frame index of the file becomes that frame's rotations."""
     if isinstance(rest, (int, np.integer)) or (isinstance(rest, str) and rest.lstrip("-").isdigit()):
-        fr, desc = B.rest_frame(bc, rest)
+        fr, desc = rest_frame(bc, rest)
         table = {n: {c: float(fr[0, k0 + m]) for m, c in enumerate(chs) if c.endswith("rotation")}
                  for n, k0, chs in zip(bc.names, bc.channel_start, bc.channels)}
         return table, f"{desc} of the file"
@@ -65,15 +68,15 @@ def _jump_between(jumps, t0: int) -> str:
 def clips_from_bvh(path, skeleton="auto", rest=None, height=None, fps: float = 30.0, translation="auto",
                    cut: bool = True) -> list:
     """A BVH file -> [(``realmotion.Clip``, retarget info)]: one per part between jumps
-    (`bvh.jump_parts`; one for a file without jumps, retargeted exactly as `clip_from_bvh`). Each
+    (`bvh_cuts.jump_parts`; one for a file without jumps, retargeted exactly as `clip_from_bvh`). Each
     info has ``source_frames`` [first, last] and ``dropped_frames`` [[first, last, reason]]."""
     from ..realmotion import Clip
 
-    bc = B.read_bvh(path, translation)
-    r = B.retarget(bc, skeleton=skeleton, rest=rest, fps=fps, height=height)
+    bc = read_bvh(path, translation)
+    r = retarget(bc, skeleton=skeleton, rest=rest, fps=fps, height=height)
     name = data_name(Path(path).stem)
     n = bc.n_frames
-    parts, dropped, jumps = B.jump_parts(bc, r["info"]) if cut else ([(0, n - 1)], [], [])
+    parts, dropped, jumps = jump_parts(bc, r["info"]) if cut else ([(0, n - 1)], [], [])
     if not dropped and len(parts) == 1:
         info = r["info"] | {"source_frames": [0, n - 1], "dropped_frames": []}
         return [(Clip(name, "bvh", "", "test", r["pose"], r["root"], r["offsets"], float(fps)), info)]
@@ -81,7 +84,7 @@ def clips_from_bvh(path, skeleton="auto", rest=None, height=None, fps: float = 3
     part_rest, rest_desc = _part_rest(bc, rest)
     out = []
     for k, (a, b) in enumerate(parts):
-        rk = B.retarget(B.sub_clip(bc, a, b), skeleton=skeleton, rest=part_rest, fps=fps, height=height)
+        rk = retarget(sub_clip(bc, a, b), skeleton=skeleton, rest=part_rest, fps=fps, height=height)
         info = rk["info"]
         if rest_desc:
             info["rest"] = rest_desc
@@ -106,7 +109,7 @@ def convert(root, out, skeleton="auto", rest=None, height=None, fps: float = 30.
     """Convert every .bvh under ``root`` (or one file) into ``out``. -> the manifest (also written).
 
     noise: "clean" | "default" | "training" (``imu.NoiseConfig.preset``) for the synthesised IMUs;
-    translation: "auto" | "replace" | "add" (`bvh.read_bvh`). ``manifest["clips"][name]`` records
+    translation: "auto" | "replace" | "add" (`bvh_file.read_bvh`). ``manifest["clips"][name]`` records
     the skeleton, rest (and a ``rest_fallback``), translation convention, interpolated joints, the
     worst FK error, ``source_frames`` and ``dropped_frames`` (the jump cuts, module docstring)."""
     from tqdm import tqdm
