@@ -45,10 +45,11 @@ import numpy as np
 
 from . import body, inputs, model, plausibility
 from . import metrics as M
+from .family import family_of
+from .imuhoi_family import HEAD_FIELDS  # noqa: F401  (the Outputs field of each head)
 
 PROTOCOLS = ("with_root", "without_root")
 HEADS = model.HEADS  # ("fusion", "fk_only", "imu_only")
-HEAD_FIELDS = {"fusion": "obj_pos", "fk_only": "obj_pos_fk_only", "imu_only": "obj_pos_imu_only"}
 HEAD_LABELS = {"fusion": "Fusion", "fk_only": "FK only", "imu_only": "IMU only", "star": "object head (*)"}
 ALL_HEADS = HEADS + ("star",)  # "star": a baseline "*" model's object head
 PROTOCOL_LABELS = {"with_root": "with root", "without_root": "w/o root (GT root)"}
@@ -108,12 +109,13 @@ def normalize_heads(heads, allowed=HEADS) -> tuple:
 
 def model_heads(cfg) -> tuple:
     """The object heads of a model config: ``HEADS`` for the main model, ``cfg.heads`` for a
-    baseline (``("star",)`` for a "*" model)."""
-    return tuple(getattr(cfg, "heads", HEADS))
+    baseline (``("star",)`` for a "*" model): its family's ``heads``."""
+    return tuple(family_of(cfg).heads(cfg))
 
 
 def model_parts(params, cfg, x, init):
-    """One sequence through the model, split the way the protocols need it.
+    """One sequence through the model, split the way the protocols need it: its family's
+    ``eval_parts`` (``family.ModelFamily``).
 
     -> (s1: Stage I dict with ``contact_prob``, or None when the model predicts no contact;
     body: dict with ``joints_rel`` (T, 24, 3), ``global_rot`` (T, 24, 3, 3); root_pred (T, 3);
@@ -121,18 +123,7 @@ def model_parts(params, cfg, x, init):
     the given root (the without-root protocol feeds the ground truth)). cfg: ``model.ModelConfig``
     or a ``baselines.BaselineConfig``.
     """
-    if not isinstance(cfg, model.ModelConfig):
-        from .baselines import pipeline
-
-        return pipeline.eval_parts(params, cfg, x, init)
-    s1 = model.run_stage1(params, cfg, x, init)
-    s2, root_pred = model.run_stage2(params, cfg, x, init, s1["phys"])
-
-    def objects(root):
-        s3 = model.run_stage3(params, cfg, x, init, s1, s2["joints_rel"], root, head="fusion")
-        return {h: s3[HEAD_FIELDS[h]] for h in HEADS}
-
-    return s1, s2, root_pred, objects
+    return family_of(cfg).eval_parts(params, cfg, x, init)
 
 
 def _get(seq, key):

@@ -23,12 +23,10 @@ MAX_LINES = 600
 # listed here is ignored by the cycle check; delete its line once the cycle is gone (a stale line
 # fails nothing, so that the engineers breaking these cycles are not blocked by this file).
 KNOWN_CYCLE_EDGES = frozenset({
-    ("imuhoi_jax.shipped", "imuhoi_jax.checkpoint"),  # being removed by issue 32 (engineer F)
 })  # fmt: skip
 
 # Modules over MAX_LINES lines that are being split now; being removed by issue 32.
 KNOWN_LONG_MODULES = frozenset({
-    "imuhoi_jax/train.py",  # being removed by issue 32 (one model interface)
 })  # fmt: skip
 
 

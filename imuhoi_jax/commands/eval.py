@@ -53,9 +53,8 @@ def _load_model(args):
     from imuhoi_jax import model
 
     if args.weights:
-        from imuhoi_jax.checkpoint import load_weights
-
         from imuhoi_jax.evaluate import display_path
+        from imuhoi_jax.family import load_weights
 
         params, cfg = load_weights(args.weights)
         return params, cfg, display_path(args.weights)
