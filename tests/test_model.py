@@ -311,7 +311,7 @@ def _gate_ref(z, pi, beta, tau, head, cap=None):
 def test_gate_weights_on_one_frame_and_on_batches(head):
     """The gate on one frame (``model.step``: shapes (3,)) and on a batch of sequences (B, T, 3)
     (training's vmap sees (T, 3), evaluation batches) equals the per-frame formula; tau below 1e-3
-    is clipped there, never divided by."""
+    is clipped there, never divided by; the dtype is the inputs'."""
     rng = np.random.default_rng(4)
     z, pi = rng.normal(0, 2, (2, 5, 3)), rng.dirichlet(np.ones(3), (2, 5))
     cap = rng.random((2, 5, 2)) if head == "capped" else None
@@ -323,6 +323,9 @@ def test_gate_weights_on_one_frame_and_on_batches(head):
         one = stage3.gate_weights(jnp.asarray(z[1, 3]), jnp.asarray(pi[1, 3]), beta, tau, h,
                                   None if cap is None else jnp.asarray(cap[1, 3]))  # fmt: skip
         np.testing.assert_allclose(np.asarray(one), ref[1, 3], rtol=2e-5, atol=1e-6)
+    # the weights keep the inputs' dtype (a bfloat16 model's scan carry stays bfloat16)
+    bf = lambda a: None if a is None else jnp.asarray(a, jnp.bfloat16)  # noqa: E731
+    assert stage3.gate_weights(bf(z), bf(pi), 2.0, 0.7, h, bf(cap)).dtype == jnp.bfloat16
     with pytest.raises(ValueError, match="head: expected one of .* found 'fk'"):
         stage3.gate_weights(jnp.asarray(z), jnp.asarray(pi), 1.0, 1.0, "fk")
 
