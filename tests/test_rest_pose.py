@@ -103,3 +103,73 @@ def test_bandai_zero_pose_is_no_tpose(path):
     ok, why = rest_pose.zero_pose_is_tpose(c, bvh.resolve_map(c, bvh.SKELETONS["bandai"]))
     assert not ok and why.startswith("the ")
     assert bvh.retarget(c)["info"]["rest"] == f"auto: T-pose solved from the rig (zero pose: {why})"
+
+
+def _rotation_ok(R):
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert abs(np.linalg.det(R) - 1.0) < 1e-12
+
+
+def test_triad_turns_a_bone_frame_onto_the_target_frame():
+    """`_triad(v1, v2, t1, t2)`: a rotation with R v1 along t1 and R v2 in the half plane of t1 and
+    t2 (numpy: the angle of R v2 from t1 equals v2's from v1); a line with no direction is a
+    `RestSolveError` naming the joint and which line, at the documented thresholds: the first line
+    no longer than eps, the second's part across the first no longer than eps 1e-3 + 1e-12 |v2|."""
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        v1, v2, t1, t2 = rng.normal(size=(4, 3))
+        R = rest_pose._triad(v1, v2, t1, t2)
+        _rotation_ok(R)
+        np.testing.assert_allclose(_unit(R @ v1), _unit(t1), atol=1e-12)
+        n = np.cross(t1, t2)  # R v2 lies in the plane of t1, t2, on t2's side of t1
+        assert abs(np.dot(R @ v2, n)) < 1e-12 * np.linalg.norm(v2) * np.linalg.norm(n) + 1e-15
+        assert np.dot(np.cross(t1, R @ v2), n) > 0
+    x, y = np.eye(3)[:2]
+    err = rest_pose.RestSolveError
+    with pytest.raises(err, match="^left_knee: bone has zero length$"):
+        rest_pose._triad(np.zeros(3), y, x, y, 1e-9, "left_knee")
+    with pytest.raises(err, match=r"^pelvis: the second line of its bone \(it lies along the first\) has zero length$"):
+        rest_pose._triad(2 * x, -3 * x, x, y, 0.0, "pelvis")
+    with pytest.raises(err, match=r"^spine3: the second line of its target frame \(it lies along the first\)"):
+        rest_pose._triad(x, y, y, 2 * y, 0.0, "spine3")
+    # just above the thresholds: solved (a rig's nearly parallel lines still have a direction)
+    eps = 1e-3
+    _rotation_ok(rest_pose._triad(x, x + 2e-6 * y, x, y, eps, "j"))  # across: 2e-6 > eps 1e-3 = 1e-6
+    _rotation_ok(rest_pose._triad(1.01 * eps * x, y, x, y, eps, "j"))
+    with pytest.raises(err, match="^j: bone has zero length$"):
+        rest_pose._triad(0.99 * eps * x, y, x, y, eps, "j")
+    tiny = 1e-4 * (x + 1e-6 * y)  # |v2| 1e-4, across 1e-10: above 1e-12 |v2| = 1e-16
+    _rotation_ok(rest_pose._triad(x, tiny, x, y, 0.0, "j"))
+
+
+@pytest.mark.parametrize("n_frames", [90, 1250])
+def test_rest_estimates_use_evenly_spaced_frames(n_frames):
+    """The rest solver's estimates read at most MAX_FRAMES-ish frames, evenly spaced (every
+    (T // MAX_FRAMES)-th frame): the rig's own FK of exactly those frames."""
+    c = bvh.read_bvh(BANDAI_FIXTURES[1])
+    reps = -(-n_frames // c.n_frames)
+    c.frames = np.tile(c.frames, (reps, 1))[:n_frames]
+    G, P = rest_pose._frames(c)
+    stride = max(1, n_frames // rest_pose.MAX_FRAMES)
+    G_ref, P_ref = bvh.bvh_forward_kinematics(c)
+    assert P.shape[0] == len(range(0, n_frames, stride))
+    np.testing.assert_allclose(P, P_ref[::stride], atol=1e-9)
+    np.testing.assert_allclose(G, G_ref[::stride], atol=1e-12)
+
+
+def test_up_axis_is_the_signed_axis_of_head_over_ankles():
+    """`_up_axis`: the coordinate axis, with its sign, nearest the median head-over-ankles direction,
+    whatever the body's size (a 0.5 m figure here) and skipping frames where the head is at the
+    ankles; a `RestSolveError` naming the head when it is there in every frame."""
+    rng = np.random.default_rng(1)
+    idx = list(range(24))
+    P = rng.normal(0.0, 0.01, (9, 24, 3))
+    P[:, 7], P[:, 8] = (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0)
+    P[:, 15] = (0.05, 0.1, -0.5)  # a Z-down file, head 0.5 from the ankles' middle
+    P[:3, 15] = (0.0, 0.0, 0.0)  # the head at the ankles' middle: no direction there
+    np.testing.assert_array_equal(rest_pose._up_axis(idx, P), [0.0, 0.0, -1.0])
+    P[3:, 15] = (0.0, 0.3, 0.1)
+    np.testing.assert_array_equal(rest_pose._up_axis(idx, P), [0.0, 1.0, 0.0])
+    P[:, 15] = 0.0
+    with pytest.raises(rest_pose.RestSolveError, match="^head: the head is at the ankles in every frame: no up axis$"):
+        rest_pose._up_axis(idx, P)
