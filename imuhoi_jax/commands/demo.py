@@ -15,10 +15,13 @@ protocols and all three heads, and writes plots and animations into ``--out``:
 - ``demo.glb`` (and ``demo.mp4`` when ffmpeg is installed) when the export module is present.
 
 The weights are the newest shipped (package data, ``imuhoi_jax.shipped``; ``imuhoi weights`` lists
-them) unless ``--weights`` names others; the demo prints their license and credit file. Its
-programs are compiled once each: both test sets are evaluated in batches of the same shape
-(``evaluate(fill_batch=True)``) and the two animated predictions come from one ``model.run``
-program (inputs padded to a common length; the model is causal, so the padding changes no frame).
+them) unless ``--weights`` names others; the demo prints their license and credit file. It compiles
+three model programs, once each, and compiles them at once on the cores (XLA compiles without the
+GIL; the animations are drawn in a thread beside them): both test sets are evaluated in batches of
+one shape (``evaluate(fill_batch=True)``); the long sequence's evaluation (a shape of its own) runs
+in a thread from the start; the two animated predictions come from one ``model.run`` program
+(sensor samples padded to a common length; the model is causal, so the padding changes no frame),
+whose outputs are also the analysis's Stages I-III (``analysis.analyze(outputs=...)``).
 ``--quick`` (CI) runs 2 + 2 sequences and leaves out the long-sequence curves and the analysis.
 """
 
@@ -90,18 +93,40 @@ def main(args) -> int:
                   overwrite=True)  # fmt: skip
     test = load_split(data, "test")
     print(f"[2/5] generated {len(test)} test sequences (seed {args.seed}, test-time sensor noise) in {data}")
-    res = E.evaluate(params, cfg, test, progress=progress, fill_batch=True)
-    E.write_json(res, out / "metrics.json")
-    table = E.format_table(res, title=f"imuhoi demo: {res['n_sequences']} fresh synthetic test sequences, {res['n_frames']} frames")
-    (out / "metrics.md").write_text(table + "\n")
-    print(f"[3/5] metrics ({out / 'metrics.json'})\n")
-    print(table + "\n")
+    # Three programs compile at once on the cores (XLA compiles without the GIL), beside the
+    # animations (matplotlib, GIL-bound): the long-sequence evaluation (a shape of its own) in a
+    # thread from here on; the animations' model.run (one program for both shown sequences, their
+    # sensor samples padded to one length; its outputs are also the analysis's Stages I-III),
+    # whose results start the drawing thread; then the test sets' evaluation (one program for both).
+    long = load_split(data, "long") if args.n_long > 0 else []
+    long_eval = None
+    if long:
+        long_eval = _start(E.evaluate, params, cfg, long, protocols=("with_root",), progress=False, curves=True)
     real = []
     if args.n_real > 0:
         realmotion.build_mixed_dataset(out / "data_real", 0, 0, args.n_real, 0, args.seed, real_share=1.0,
                                        noise=NoiseConfig.default(), progress=progress, overwrite=True,
                                        name="imuhoi-real-test")
         real = load_split(out / "data_real", "test")
+    seq = test[0]
+    shown = [seq] + ([max(real, key=lambda q: (q.contact.any(1).mean() > 0.2, q.n_frames))] if real else [])
+    run = jax.jit(model.run, static_argnums=1)
+    T_pad = E.padded_length(max(s.n_frames for s in shown))
+    preds = [_predict(run, params, cfg, s, T_pad) for s in shown]
+    np.savez(out / f"pred_{seq.name}.npz", **preds[0])
+    if real:
+        np.savez(out / f"pred_real_{shown[1].name}.npz", **preds[1])
+    # every other figure is drawn after the drawing thread has finished (pyplot state)
+    pictures = {}
+    drawer = threading.Thread(target=_draw_animations, args=(shown, preds, out, pictures), daemon=True)
+    drawer.start()
+    res = E.evaluate(params, cfg, test, progress=progress, fill_batch=True)
+    E.write_json(res, out / "metrics.json")
+    table = E.format_table(res, title=f"imuhoi demo: {res['n_sequences']} fresh synthetic test sequences, {res['n_frames']} frames")
+    (out / "metrics.md").write_text(table + "\n")
+    print(f"[3/5] metrics ({out / 'metrics.json'})\n")
+    print(table + "\n")
+    if real:
         rres = E.evaluate(params, cfg, real, progress=progress, fill_batch=True)  # the same program as above
         E.write_json(rres, out / "metrics_real.json")
         table = E.format_table(rres, title=f"imuhoi demo: {rres['n_sequences']} real-motion test sequences (CMU "
@@ -109,31 +134,12 @@ def main(args) -> int:
         (out / "metrics_real.md").write_text(table + "\n")
         print(f"      real motion ({out / 'metrics_real.json'})\n")
         print(table + "\n")
-    seq = test[0]
-    shown = [seq] + ([max(real, key=lambda q: (q.contact.any(1).mean() > 0.2, q.n_frames))] if real else [])
-    # one program for both, and its outputs are the analysis's Stages I-III of the first: the
-    # sensor samples are padded to one length
-    run = jax.jit(model.run, static_argnums=1)
-    T_pad = E.padded_length(max(s.n_frames for s in shown))
-    preds = [_predict(run, params, cfg, s, T_pad) for s in shown]
-    np.savez(out / f"pred_{seq.name}.npz", **preds[0])
-    if real:
-        np.savez(out / f"pred_real_{shown[1].name}.npz", **preds[1])
-    # the animations (matplotlib, one core) are drawn in a thread while this one compiles and runs the
-    # long-sequence evaluation and the analysis (XLA compiles without holding the GIL): the two
-    # cores work at once. Every other figure is drawn after the thread has finished (pyplot state).
-    pictures = {}
-    drawer = threading.Thread(target=_draw_animations, args=(shown, preds, out, pictures), daemon=True)
-    drawer.start()
-    lres = None
-    if args.n_long > 0:
-        long = load_split(data, "long")
-        lres = E.evaluate(params, cfg, long, protocols=("with_root",), progress=progress, curves=True)
     if not args.quick:
         results, arrays = analysis.analyze(params, cfg, seq, outputs=preds[0])  # the model ran on seq above
     drawer.join()
     if "error" in pictures:
         raise pictures["error"]
+    lres = _join(long_eval) if long_eval is not None else None
     if lres is not None:
         E.plot_curves(lres["curves"], out / "curves.png", title="cumulative mean error on long sequences (with root)")
         print(f"[4/5] error-vs-time curves on {len(long)} long sequence(s): {out / 'curves.png'}")
@@ -149,6 +155,32 @@ def main(args) -> int:
     print(f"[5/5] {seq.name}: " + ", ".join(str(out / w) for w in written))
     print(f"done in {time.time() - t0:.0f} s")
     return 0
+
+
+def _start(fn, *args, **kwargs) -> tuple:
+    """``fn(*args, **kwargs)`` in a daemon thread. -> (thread, result dict) for ``_join``."""
+    import threading
+
+    result = {}
+
+    def target():
+        try:
+            result["value"] = fn(*args, **kwargs)
+        except BaseException as e:  # re-raised by _join in the main thread
+            result["error"] = e
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread, result
+
+
+def _join(started: tuple):
+    """Wait for a ``_start``ed call. -> its value (its exception re-raised)."""
+    thread, result = started
+    thread.join()
+    if "error" in result:
+        raise result["error"]
+    return result["value"]
 
 
 SENSOR_KEYS = ("imu_acc", "imu_ori", "obj_imu_acc", "obj_imu_ori")  # the schema-1 arrays the model reads
