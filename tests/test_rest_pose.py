@@ -173,3 +173,26 @@ def test_up_axis_is_the_signed_axis_of_head_over_ankles():
     P[:, 15] = 0.0
     with pytest.raises(rest_pose.RestSolveError, match="^head: the head is at the ankles in every frame: no up axis$"):
         rest_pose._up_axis(idx, P)
+
+
+HINGE_RANGE_TOL_DEG = 1.0  # recorded range vs the bend angle's range from positions (measured <= 0.6)
+_HINGE_BONES = (("left_elbow", 16, 18, 20), ("right_elbow", 17, 19, 21), ("left_knee", 1, 4, 7), ("right_knee", 2, 5, 8))
+
+
+@pytest.mark.parametrize("path", BANDAI_FIXTURES, ids=lambda p: p.stem)
+def test_hinge_range_is_the_bend_range_and_picks_the_axis_source(path):
+    """The solve records each hinge's range of motion (degrees away from its straightest frame):
+    it is the range of the angle between the two bones, from the rig's own joint positions; a
+    hinge that moves HINGE_MIN_RANGE_DEG or more has its axis from the motion, one that hardly
+    moves from the hip line."""
+    c = bvh.read_bvh(path)
+    idx = bvh.resolve_map(c, bvh.SKELETONS["bandai"])
+    _, _, info = rest_pose.solve_tpose(c, idx)
+    _, P = bvh.bvh_forward_kinematics(c)
+    for name, a, b, tip in _HINGE_BONES:
+        up, lo = _unit(P[:, idx[b]] - P[:, idx[a]]), _unit(P[:, idx[tip]] - P[:, idx[b]])
+        bend = np.degrees(np.arccos(np.clip(np.sum(up * lo, -1), -1.0, 1.0)))
+        h = info["hinges"][name]
+        assert abs(h["range_deg"] - (bend.max() - bend.min())) < HINGE_RANGE_TOL_DEG, (name, h, bend.max() - bend.min())
+        moved = bend.max() - bend.min() >= rest_pose.HINGE_MIN_RANGE_DEG
+        assert h["axis_from"].startswith("motion" if moved else "hip line"), (name, h)
