@@ -11,6 +11,7 @@ from . import stage1
 
 
 def seq_field(seq, key):
+    """seq[key] (a mapping) or seq.key (a ``data.Sequence``) as a numpy array; None when absent."""
     v = seq.get(key) if isinstance(seq, dict) else getattr(seq, key, None)
     return None if v is None else np.asarray(v)
 
