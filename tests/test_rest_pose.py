@@ -195,4 +195,21 @@ def test_hinge_range_is_the_bend_range_and_picks_the_axis_source(path):
         h = info["hinges"][name]
         assert abs(h["range_deg"] - (bend.max() - bend.min())) < HINGE_RANGE_TOL_DEG, (name, h, bend.max() - bend.min())
         moved = bend.max() - bend.min() >= rest_pose.HINGE_MIN_RANGE_DEG
-        assert h["axis_from"].startswith("motion" if moved else "hip line"), (name, h)
+        owner = {"left_elbow": "left_shoulder", "right_elbow": "right_shoulder", "left_knee": "left_hip",
+                 "right_knee": "right_hip"}[name]  # fmt: skip
+        if moved:  # the Bandai rig hinges about its joints' y axes: every clip gets the same rest
+            assert h["axis_from"] == f"motion, snapped to the {owner} frame's y axis", (name, h)
+        else:
+            assert h["axis_from"].startswith("hip line"), (name, h)
+
+
+@pytest.mark.parametrize("path", BANDAI_FIXTURES, ids=lambda p: p.stem)
+def test_feet_and_hands_stay_near_their_limb(path):
+    """In the retargeted motion no ankle or wrist turns 90 degrees or more from its shin / forearm
+    (measured at most 75 on the fixtures); a thigh or arm solved with a flipped flexion axis (the
+    hip-line axis of a hinge that hardly moves, as the elderly wave's knees) leaves the foot
+    turned about 180 degrees."""
+    r = bvh.retarget(bvh.read_bvh(path))
+    for j in (7, 8, 20, 21):
+        ang = np.degrees(np.linalg.norm(Rotation.from_matrix(r["pose"][:, j]).as_rotvec(), axis=-1))
+        assert ang.max() < 90.0, (body.JOINT_NAMES[j], ang.max())
