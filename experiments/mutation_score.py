@@ -32,21 +32,21 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 MUTMUT = Path(sys.executable).with_name("mutmut")
 
-# module -> (file, functions scored, test files, pytest -k expression or "")
+# module -> (file, functions scored (None: every function of the file), test files, pytest -k or "")
 MODULES = {
     "stage3": ("imuhoi_jax/stage3.py", ("gate_logits", "gate_weights", "fuse_update", "fuse_sequence"),
                ("tests/test_model.py",),
                "(fk_branch or imu_branch or gate_follows or one_frame_and or gate_contact_cap or gate_branch_target)"
                " and not reaches"),
-    "rest_pose": ("imuhoi_jax/rest_pose.py", ("_unit", "_triad", "_chain_vector", "_anchor", "_frames", "_up_axis",
-                                              "zero_pose_is_tpose", "_hinge_axis", "solve_tpose", "_spine_line",
-                                              "_rest_positions", "rest_auto"),
+    "rest_pose": ("imuhoi_jax/rest_pose.py", None,
                   ("tests/test_rest_pose.py", "tests/test_mutation_kills.py", "tests/test_bvh.py"),
-                  "rest or bandai or tpose or cmu or sparse or hand"),
-    "bvh": ("imuhoi_jax/bvh.py", ("detect_translation", "retarget", "_insert_missing", "_twist_angle", "rest_frame",
-                                  "local_transforms", "_fk_from_local", "_axis_to_y"),
-            ("tests/test_bvh.py", "tests/test_mutation_kills.py", "tests/test_rest_pose.py"),
-            "not shared and not parser_never_crashes"),
+                  "rest or bandai or tpose or cmu or sparse or hand or zero"),
+    "bvh_translation": ("imuhoi_jax/bvh_translation.py", None,
+                        ("tests/test_bvh.py", "tests/test_mutation_kills.py"),
+                        "translation or additive or bandai or sparse or round_trip or mixed"),
+    "retarget": ("imuhoi_jax/retarget.py", None,
+                 ("tests/test_bvh.py", "tests/test_mutation_kills.py", "tests/test_rest_pose.py"),
+                 "not shared and not parser_never_crashes and not cli"),
 }  # fmt: skip
 
 STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 34: "skipped", 36: "timeout",
@@ -84,7 +84,8 @@ def score(module: str, rev: str, work: Path, max_children: int, budget_s: float,
     _copy(rev, dest)
     _config(dest, path, tests, k)
     mod = path[:-3].replace("/", ".")
-    names = [f"{mod}.x_{f}__mutmut_*" for f in functions]  # mutmut's names: x_ + the function's
+    # mutmut's names: x_ + the function's (methods: xǁClassǁmethod)
+    names = [f"{mod}.x_{f}__mutmut_*" for f in functions] if functions else [f"{mod}.*"]
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH="")
     t0 = time.time()
     proc = subprocess.Popen([str(MUTMUT), "run", "--max-children", str(max_children), *names], cwd=dest, env=env,
@@ -100,11 +101,11 @@ def score(module: str, rev: str, work: Path, max_children: int, budget_s: float,
     per = {}
     for key, code in codes.items():
         fn = key.split(".")[-1].split("__mutmut_")[0][2:]  # x_gate_weights__mutmut_3 -> gate_weights
-        if fn not in functions:
+        if functions and fn not in functions:
             continue
         per.setdefault(fn, {}).setdefault(STATUS.get(code, "suspicious"), []).append(key)
     rows = {}
-    for fn in functions:
+    for fn in functions or sorted(per):
         st = per.get(fn, {})
         decided = sum(len(v) for s, v in st.items() if s not in ("not checked", "skipped"))
         killed = len(st.get("killed", []))
