@@ -27,7 +27,6 @@ from .retarget import MAX_FK_ERR_M, ZERO_LEN_M, retarget
 from .skeletons import (CMU_UNIT_M, OPTIONAL_JOINTS, SKELETONS, detect_skeleton, load_joint_map, present_parents,
                         resolve_map, rest_frame)
 
-_axis_to_y = axis_to_y  # the old private name, still used by tests/test_rest_pose.py
 
 __all__ = ["BVHError", "BVHClip", "read_bvh", "parse_bvh", "write_bvh", "smpl_clip", "detect_translation",
            "euler_to_matrix", "matrix_to_euler", "local_transforms", "fk_from_local", "bvh_forward_kinematics",

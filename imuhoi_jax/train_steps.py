@@ -106,8 +106,8 @@ def _stage_fns(mcfg, tcfg_json: str, stage: str, mesh=None, val_sharded: bool = 
         new = dict(state, params=params, opt_state=opt_state, step=state["step"] + 1, rng=jax.random.key_data(key))
         return new, loss, terms
 
-    # model.compiler_options() measured slower for this step (experiments/speed/train_step_options.py,
-    # experiments/results/bench_model.md), so it keeps XLA's defaults
+    # model.compiler_options() measured slower for this step (experiments/results/bench_model.md; the
+    # scratch script: git show 8a75a6e:experiments/speed/train_step_options.py), so it keeps XLA's defaults
     step_fn = _jit_sharded(step, mesh, True)
     terms_fn = _validation_program(mcfg, tcfg_json, mesh, val_sharded)
     w = loss_weights(fam, tcfg)

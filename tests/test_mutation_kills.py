@@ -1,5 +1,5 @@
 """BVH import checks at the precision the code reaches (issue 31 item 6): each test here fails
-under a small change to imuhoi_jax/bvh.py that the rest of the suite let through (named per test).
+under a small change to the BVH retarget (imuhoi_jax/retarget.py) that the rest of the suite let through (named per test).
 
 References are independent of bvh.py's own FK: SMPL forward kinematics in a few lines of numpy
 below, body.default_offsets' proportions, and the input motion itself."""
@@ -62,7 +62,7 @@ def test_bandai_fixture_retargets_to_its_own_fk(bandai):
 
 
 def test_missing_hand_continues_the_forearm_at_smpl_proportions(bandai):
-    """Kills: halving the inserted leaf bone in ``bvh._insert_missing`` (8.2 -> 4.1 cm). The Bandai
+    """Kills: halving the inserted leaf bone in ``retarget._insert_missing`` (8.2 -> 4.1 cm). The Bandai
     rig has no hand joint: the inserted hand bone is SMPL's hand offset turned from SMPL's
     forearm onto the rig's and scaled by the forearm's length, so its length is the rig's forearm
     times SMPL's hand / forearm ratio (8.24 cm here) and it makes SMPL's angle with the forearm."""

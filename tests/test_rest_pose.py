@@ -49,7 +49,7 @@ def test_solved_tpose_lays_every_limb_bone_on_smpl_tpose(path):
     _, Pr, _ = rest_pose.solve_tpose(c, idx)
     up = np.zeros(3)
     up["xyz".index(bvh.retarget(c)["info"]["up_axis"][-1])] = 1.0
-    Q = Pr @ bvh._axis_to_y(up).T  # the rest in the Y-up frame the targets are given in
+    Q = Pr @ bvh.axis_to_y(up).T  # the rest in the Y-up frame the targets are given in
     for name, child, want in LIMBS:
         j = body.JOINT_NAMES.index(name)
         got = _unit(Q[idx[child]] - Q[idx[j]])
