@@ -19,9 +19,9 @@ import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
-from imuhoi_jax import train as TR
-from imuhoi_jax.checkpoint import TrainCheckpointer, tree_checksums
-from imuhoi_jax.model import ModelConfig, init_params
+from imuhoi_jax.train import loop as TR
+from imuhoi_jax.io.checkpoint import TrainCheckpointer, tree_checksums
+from imuhoi_jax.model.pipeline import ModelConfig, init_params
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -26,7 +26,7 @@ jax.config.update("jax_disable_most_optimizations", sys.argv[1] == "1")
 import jax.numpy as jnp
 sys.path.insert(0, "tests")
 from test_model import SMALL, random_sequence
-from imuhoi_jax import inputs, model
+from imuhoi_jax.model import inputs, pipeline as model
 
 def cpu():
     r = resource.getrusage(resource.RUSAGE_SELF)

@@ -10,7 +10,7 @@ docs/distributed.md (peak RSS with the bounded cache, windows/s fed).
 1. index: ``load_split(..., lazy=True)`` reads the archives' headers only.
 2. feed: ``WindowSampler.next_batch`` over the on-demand files (cache of ``--cache-mb`` MB), windows/s;
    then two epochs over a subset, first reads (validating) vs re-reads of checked files.
-3. train: ``--steps`` Stage I training steps (the jitted step of ``imuhoi_jax.train``) fed without
+3. train: ``--steps`` Stage I training steps (the jitted step of ``imuhoi_jax.train.loop``) fed without
    and with the ``Prefetcher`` thread: time per step and the part of it spent waiting for data.
 4. peak RSS of this process (everything above), and with ``--eager`` the peak RSS of a child that
    loads the whole split into memory the old way (``load_split(..., lazy=False)``) for comparison.
@@ -30,8 +30,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from imuhoi_jax import dataset
-from imuhoi_jax.train import SAMPLER_KEYS, TrainConfig, _stage_fns, _strip
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.train.loop import SAMPLER_KEYS, TrainConfig, _stage_fns, _strip
 
 ROOT = Path(__file__).parent.parent
 
@@ -123,7 +123,7 @@ def main():
                        model=d["model"] if a.model == "tiny" else {})
     mcfg = tcfg.network_config()
     tx, step_fn, _ = _stage_fns(mcfg, json.dumps(tcfg.to_dict(), sort_keys=True), "1")
-    from imuhoi_jax.model import init_params
+    from imuhoi_jax.model.pipeline import init_params
 
     params = init_params(jax.random.PRNGKey(0), mcfg)
     state = {"params": params, "opt_state": tx.init(params), "step": np.int32(0),
@@ -143,7 +143,7 @@ def main():
     print(f"peak RSS (index + feed + training, lazy reading): {out['peak_rss_mb']:.0f} MB")
 
     if a.eager:
-        code = ("import resource, sys; from imuhoi_jax import dataset; s = dataset.load_split(sys.argv[1], 'train'); "
+        code = ("import resource, sys; from imuhoi_jax.motion import dataset; s = dataset.load_split(sys.argv[1], 'train'); "
                 "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)")
         t0 = time.perf_counter()
         r = subprocess.run([sys.executable, "-c", code, str(a.data)], capture_output=True, text=True, check=True,

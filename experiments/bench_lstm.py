@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imuhoi_jax import nn
+from imuhoi_jax.model import nn
 
 
 def timeit(fn, *args, repeats=5):

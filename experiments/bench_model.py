@@ -56,7 +56,7 @@ FLAG_VARIANTS = {
 def bench_interleaved(names, rounds, stream_frames, batch_sizes):
     import dataclasses
 
-    from imuhoi_jax import model
+    from imuhoi_jax.model import pipeline as model
     from imuhoi_jax.commands.bench import Bench, _loadavg
 
     load0 = _loadavg()
@@ -109,7 +109,7 @@ def profile(out_stem: str) -> int:
     import jax
     import jax.numpy as jnp
 
-    from imuhoi_jax import body, inputs, model, stage2, stage3
+    from imuhoi_jax.model import body, inputs, pipeline as model, stage2, stage3
     from imuhoi_jax.commands.bench import _loadavg, random_sequence
 
     cfg = model.ModelConfig()

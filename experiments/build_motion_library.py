@@ -40,8 +40,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from imuhoi_jax import bvh, realmotion  # noqa: E402
-from imuhoi_jax.convert.common import matrix_to_quat_np  # noqa: E402
+from imuhoi_jax.io import bvh
+from imuhoi_jax.motion import realmotion  # noqa: E402
+from imuhoi_jax.io.convert.common import matrix_to_quat_np  # noqa: E402
 
 BANDAI_OUT = ROOT / "experiments" / "motion" / "bandai"
 BANDAI_TEST_STYLE = "elderly"
@@ -113,7 +114,7 @@ def build_cmu(root: Path, out: Path) -> dict:
     meta = {"source": "CMU Graphics Lab Motion Capture Database, subjects 02, 03, 05, 06, as BVH on "
                       "the Character Creator CC_Base rig (IClone-CMU-Mocap conversion)",
             "credit": realmotion.CREDIT, "fps": realmotion.FPS, "quat_scale": realmotion.QUAT_SCALE,
-            "made_by": "experiments/build_motion_library.py (imuhoi_jax.bvh.retarget, skeleton cc)",
+            "made_by": "experiments/build_motion_library.py (imuhoi_jax.io.bvh.retarget, skeleton cc)",
             "clips": clips}
     _save(out, arrays, meta)
     return _row("cc (CMU, IClone conversion)", infos, len(clips))
@@ -144,7 +145,7 @@ def build_bandai(root: Path, out_dir: Path) -> dict:
                                         "BVH, Maya-style rig", "credit": BANDAI_CREDIT,
             "license": "CC BY-NC 4.0 (non-commercial use, with attribution)", "fps": realmotion.FPS,
             "quat_scale": realmotion.QUAT_SCALE, "test_style": BANDAI_TEST_STYLE,
-            "made_by": "experiments/build_motion_library.py (imuhoi_jax.bvh.retarget, skeleton auto -> bandai, "
+            "made_by": "experiments/build_motion_library.py (imuhoi_jax.io.bvh.retarget, skeleton auto -> bandai, "
                        "rest auto)", "clips": clips}
     out_dir.mkdir(parents=True, exist_ok=True)
     _save(out_dir / "bandai_motion.npz", arrays, meta)
@@ -155,7 +156,7 @@ def build_bandai(root: Path, out_dir: Path) -> dict:
         "# Bandai Namco real-motion library (CC BY-NC 4.0)\n\n"
         f"{BANDAI_CREDIT}\n\n"
         "`bandai_motion.npz`: the clips of the dataset numbered 1 modulo 3, retargeted to SMPL-24 by\n"
-        "`experiments/build_motion_library.py` (`imuhoi_jax.bvh.retarget`, skeleton `bandai`, rest `auto`).\n"
+        "`experiments/build_motion_library.py` (`imuhoi_jax.io.bvh.retarget`, skeleton `bandai`, rest `auto`).\n"
         "License: CC BY-NC 4.0 (`LICENSE`): non-commercial use only, with the credit above. Anything\n"
         "trained on this library (weights included) carries the same terms.\n\n"
         f"Splits by style: `{BANDAI_TEST_STYLE}` is the real test split B ({by['test']} frames), validation "

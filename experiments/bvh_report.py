@@ -36,9 +36,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from imuhoi_jax import body, bvh  # noqa: E402
-from imuhoi_jax.convert.common import Resampler  # noqa: E402
-from imuhoi_jax.synth_motion import R_to_aa  # noqa: E402
+from imuhoi_jax.model import body
+from imuhoi_jax.io import bvh  # noqa: E402
+from imuhoi_jax.io.convert.common import Resampler  # noqa: E402
+from imuhoi_jax.motion.synth_motion import R_to_aa  # noqa: E402
 from imuhoi_jax.rotations_np import geodesic_deg  # noqa: E402
 
 BUCKET = 1024
@@ -98,7 +99,7 @@ def bandai_checks(name, r, acc):
 def jump_report(files, fps: float = 30.0) -> dict:
     """The jump cut over ``files``: per file its parts, dropped frames and the largest root step
     (m per output frame) of each part; the worst step overall."""
-    from imuhoi_jax.convert.bvh import clips_from_bvh
+    from imuhoi_jax.io.convert.bvh import clips_from_bvh
 
     out, worst = {}, (0.0, "")
     for p in files:

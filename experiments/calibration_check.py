@@ -32,7 +32,11 @@ def main():
 
     import jax
 
-    from imuhoi_jax import calibration, dataset, inputs, load_weights, metrics, model
+    from imuhoi_jax.io import calibration
+    from imuhoi_jax.motion import dataset
+    from imuhoi_jax.model import inputs, pipeline as model
+    from imuhoi_jax import load_weights
+    from imuhoi_jax.evaluation import metrics
     from imuhoi_jax import rotations_np as rn
 
     params, cfg = load_weights(a.weights)

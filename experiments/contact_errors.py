@@ -34,9 +34,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import jax
 
-    from imuhoi_jax import dataset, inputs, model
-    from imuhoi_jax.checkpoint import load_weights
-    from imuhoi_jax.metrics import precision_recall_f1
+    from imuhoi_jax.motion import dataset
+    from imuhoi_jax.model import inputs, pipeline as model
+    from imuhoi_jax.io.checkpoint import load_weights
+    from imuhoi_jax.evaluation.metrics import precision_recall_f1
 
     params, cfg = load_weights(a.weights)
     run = jax.jit(lambda x, i: model.run(params, cfg, x, i))

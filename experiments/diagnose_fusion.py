@@ -55,8 +55,9 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from imuhoi_jax import body, dataset, inputs, model
-    from imuhoi_jax.checkpoint import load_weights
+    from imuhoi_jax.model import body, inputs, pipeline as model
+    from imuhoi_jax.motion import dataset
+    from imuhoi_jax.io.checkpoint import load_weights
 
     params, cfg = load_weights(a.weights)
 

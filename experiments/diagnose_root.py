@@ -42,9 +42,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from diagnose_fusion import pad_to_bucket  # noqa: E402
 
-from imuhoi_jax import metrics as M  # noqa: E402
-from imuhoi_jax.body import ANKLE_JOINTS as ANKLE  # noqa: E402
-from imuhoi_jax.body import FOOT_JOINTS as FOOT  # noqa: E402
+from imuhoi_jax.evaluation import metrics as M  # noqa: E402
+from imuhoi_jax.model.body import ANKLE_JOINTS as ANKLE  # noqa: E402
+from imuhoi_jax.model.body import FOOT_JOINTS as FOOT  # noqa: E402
 
 
 def path(v_or_p, fps, hop=15, is_vel=False):
@@ -124,9 +124,10 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import jax
 
-    from imuhoi_jax import dataset, inputs, model, stage2
-    from imuhoi_jax.checkpoint import load_weights
-    from imuhoi_jax.convert.common import forward_kinematics_np
+    from imuhoi_jax.motion import dataset
+    from imuhoi_jax.model import inputs, pipeline as model, stage2
+    from imuhoi_jax.io.checkpoint import load_weights
+    from imuhoi_jax.io.convert.common import forward_kinematics_np
 
     params, cfg = load_weights(a.weights)
     run = jax.jit(lambda x, i: model.run(params, cfg, x, i))

@@ -31,8 +31,9 @@ sys.path.insert(0, str(ROOT / "experiments"))
 
 from diagnose_fusion import pad_to_bucket  # noqa: E402
 
-from imuhoi_jax import metrics, physics  # noqa: E402
-from imuhoi_jax.dataset import load_split  # noqa: E402
+from imuhoi_jax.evaluation import metrics
+from imuhoi_jax.model import physics  # noqa: E402
+from imuhoi_jax.motion.dataset import load_split  # noqa: E402
 
 SETS = ("synth-2026", "real-test", "real-test-b", "bandai-val", "synth-2026-grasp", "real-test-grasp",
         "real-test-b-grasp")  # fmt: skip

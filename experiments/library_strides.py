@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     ap.add_argument("--library", default=None, help="a library folder (default: the shipped CMU library)")
     ap.add_argument("--style", default="elderly", help="clips whose name contains this are reported apart")
     a = ap.parse_args(argv)
-    from imuhoi_jax import realmotion
+    from imuhoi_jax.motion import realmotion
 
     for split in ("train", "val", "test"):
         clips = realmotion.load_libraries([a.library] if a.library else None, split)

@@ -30,8 +30,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from imuhoi_jax import imu, realmotion  # noqa: E402
-from imuhoi_jax.compose import ComposeConfig  # noqa: E402
+from imuhoi_jax.motion import imu, realmotion  # noqa: E402
+from imuhoi_jax.motion.compose import ComposeConfig  # noqa: E402
 
 BANDAI = ROOT / "experiments" / "motion" / "bandai"
 

@@ -213,7 +213,7 @@ def measured_failures(sets: list[dict], extra: list[dict], grasp_trained: bool) 
 
 
 def training_section(folder: Path) -> str:
-    from imuhoi_jax import shipped
+    from imuhoi_jax.io import shipped
 
     cfg = json.loads((folder / "config.json").read_text())
     tr = cfg.get("train", {})

@@ -34,17 +34,17 @@ MUTMUT = Path(sys.executable).with_name("mutmut")
 
 # module -> (file, functions scored (None: every function of the file), test files, pytest -k or "")
 MODULES = {
-    "stage3": ("imuhoi_jax/stage3.py", ("gate_logits", "gate_weights", "fuse_update", "fuse_sequence"),
+    "stage3": ("imuhoi_jax/model/stage3.py", ("gate_logits", "gate_weights", "fuse_update", "fuse_sequence"),
                ("tests/test_model.py",),
                "(fk_branch or imu_branch or gate_follows or one_frame_and or gate_contact_cap or gate_branch_target)"
                " and not reaches"),
-    "rest_pose": ("imuhoi_jax/rest_pose.py", None,
+    "rest_pose": ("imuhoi_jax/motion/rest_pose.py", None,
                   ("tests/test_rest_pose.py", "tests/test_mutation_kills.py", "tests/test_bvh.py"),
                   "rest or bandai or tpose or cmu or sparse or hand or zero"),
-    "bvh_translation": ("imuhoi_jax/bvh_translation.py", None,
+    "bvh_translation": ("imuhoi_jax/io/bvh_translation.py", None,
                         ("tests/test_bvh.py", "tests/test_mutation_kills.py"),
                         "translation or additive or bandai or sparse or round_trip or mixed"),
-    "retarget": ("imuhoi_jax/retarget.py", None,
+    "retarget": ("imuhoi_jax/motion/retarget.py", None,
                  ("tests/test_bvh.py", "tests/test_mutation_kills.py", "tests/test_rest_pose.py"),
                  "not shared and not parser_never_crashes and not cli"),
 }  # fmt: skip

@@ -11,7 +11,7 @@ grasp-set table of docs/results.md "v4" and the grasp tables of weights/imuhoi-v
 Each weights folder (or shipped name) and each ablation (``LABEL=WEIGHTS:FIELD=JSON[,FIELD=JSON]``:
 the weights with model-config fields changed, switches that need no training, or a parameter
 leaf set, ``params.stage2.inertial_weight=0.5``) is evaluated with
-``imuhoi_jax.evaluate`` (both protocols, all three heads) on the sets of
+``imuhoi_jax.evaluation.evaluate`` (both protocols, all three heads) on the sets of
 ``experiments/make_test_sets.py`` that exist under ``--runs``. Writes ``<out>/<label>/<set>.json``
 (the ``imuhoi eval`` JSON without its per-sequence rows; an existing one is reused, so a rerun
 only evaluates what is new) and ``<out>/README.md``: per set one table, a row per model: contact
@@ -34,9 +34,9 @@ import jax.numpy as jnp
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from imuhoi_jax import evaluate as E  # noqa: E402
-from imuhoi_jax.checkpoint import load_weights  # noqa: E402
-from imuhoi_jax.dataset import load_split  # noqa: E402
+from imuhoi_jax.evaluation import evaluate as E  # noqa: E402
+from imuhoi_jax.io.checkpoint import load_weights  # noqa: E402
+from imuhoi_jax.motion.dataset import load_split  # noqa: E402
 
 SETS = ("synth-2026", "synth-2026-grasp", "real-test", "real-test-grasp", "real-test-b", "real-test-b-grasp",
         "bandai-val")  # fmt: skip

@@ -39,14 +39,14 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imuhoi_jax import baselines as B  # noqa: E402
-from imuhoi_jax import evaluate as E  # noqa: E402
-from imuhoi_jax import inputs, model  # noqa: E402
-from imuhoi_jax import metrics as M  # noqa: E402
-from imuhoi_jax.checkpoint import load_weights  # noqa: E402
-from imuhoi_jax.dataset import build_dataset, load_split  # noqa: E402
-from imuhoi_jax.imu import NoiseConfig  # noqa: E402
-from imuhoi_jax.train import TrainConfig, train  # noqa: E402
+from imuhoi_jax.model import baselines as B  # noqa: E402
+from imuhoi_jax.evaluation import evaluate as E  # noqa: E402
+from imuhoi_jax.model import inputs, pipeline as model  # noqa: E402
+from imuhoi_jax.evaluation import metrics as M  # noqa: E402
+from imuhoi_jax.io.checkpoint import load_weights  # noqa: E402
+from imuhoi_jax.motion.dataset import build_dataset, load_split  # noqa: E402
+from imuhoi_jax.motion.imu import NoiseConfig  # noqa: E402
+from imuhoi_jax.train.loop import TrainConfig, train  # noqa: E402
 
 CONFIGS = ROOT / "experiments" / "configs"
 DATA_SEED = 2026

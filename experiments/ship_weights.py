@@ -31,11 +31,11 @@ import shutil
 import time
 from pathlib import Path
 
-from imuhoi_jax import evaluate as E
-from imuhoi_jax import metrics as M
-from imuhoi_jax.checkpoint import load_weights, save_weights
-from imuhoi_jax.data import load_manifest
-from imuhoi_jax.dataset import load_split
+from imuhoi_jax.evaluation import evaluate as E
+from imuhoi_jax.evaluation import metrics as M
+from imuhoi_jax.io.checkpoint import load_weights, save_weights
+from imuhoi_jax.io.data import load_manifest
+from imuhoi_jax.motion.dataset import load_split
 
 
 def _summary(manifest):

@@ -46,7 +46,9 @@ def main():
     ap.add_argument("--json", default=None, help="write the figures here")
     a = ap.parse_args()
 
-    from imuhoi_jax import dataset, load_weights, stream
+    from imuhoi_jax.motion import dataset
+    from imuhoi_jax import load_weights
+    from imuhoi_jax.io import stream
 
     params, cfg = load_weights(a.weights)
     seq = dataset.make_sequence(21, 10.0)

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from imuhoi_jax import body, stage1 as S1, stage2 as S2
+from imuhoi_jax.model import body, stage1 as S1, stage2 as S2
 
 EPS = 1e-12
 ORTHO_TOL = 0.1
@@ -560,7 +560,7 @@ def joint_loss(twin, batch, weights) -> torch.Tensor:
 def make_train_step(twin, lr=2e-3, weight_decay=1e-4, clip_norm=1.0, weights=None, learn_beta_tau=False):
     """-> step(batch) -> loss: one joint-stage step (forward, backward, global-norm clip,
     AdamW on Stage II + III; β, τ frozen unless ``learn_beta_tau``), as ``train``'s optimiser."""
-    from imuhoi_jax.train import DEFAULT_WEIGHTS
+    from imuhoi_jax.train.loop import DEFAULT_WEIGHTS
 
     weights = weights or DEFAULT_WEIGHTS
     twin.train()

@@ -29,7 +29,7 @@ import struct as _struct
 
 import numpy as np
 
-from imuhoi_jax.body import SMPL_PARENTS, default_offsets
+from imuhoi_jax.model.body import SMPL_PARENTS, default_offsets
 
 N_VERTICES = {"smpl": 6890, "smplh": 6890, "smplx": 10475}
 N_BETAS = {"smpl": 10, "smplh": 16, "smplx": 20}  # smplx: 10 shape + 10 expression (old layout)

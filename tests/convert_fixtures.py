@@ -2,7 +2,7 @@
 
 Each writer returns the ground truth it wrote (source frame, source rate) so that tests can
 compute the converted values independently: numpy / scipy maths here, nothing from
-``imuhoi_jax.convert``.
+``imuhoi_jax.io.convert``.
 
 - OMOMO: joblib-dumped dicts {index: sequence} in ``train_diffusion_manip_seq_joints24.p`` /
   ``test_diffusion_manip_seq_joints24.p``, Z-up, 30 fps, meshes in ``captured_objects/``.
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax.body import SMPL_PARENTS, default_offsets
+from imuhoi_jax.model.body import SMPL_PARENTS, default_offsets
 
 # --------------------------------------------------------------------------------------------
 # numpy references
@@ -287,7 +287,7 @@ def reference_forward(model, betas, pose, trans, pad: int = 64):
     global _REF_FORWARD
     import jax
 
-    from imuhoi_jax import body_model
+    from imuhoi_jax.model import body_model
 
     if _REF_FORWARD is None:
         _REF_FORWARD = jax.jit(lambda m, b, p, t: body_model.body_model_forward(m, b, p, t))

@@ -18,7 +18,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from imuhoi_jax import analysis, dataset, inputs, metrics, model
+from imuhoi_jax.evaluation import analysis, metrics
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.model import inputs, pipeline as model
 
 TINY = dict(hand_vel_hidden=8, hand_vel_layers=1, obj_vel_hidden=8, obj_vel_layers=1, contact_hidden=8,
             global_hidden=8, poser_hidden=8, poser_layers=1, foot_hidden=8, foot_layers=1, trunk_hidden=8,
@@ -244,7 +246,8 @@ def test_prepare_from_model_run_outputs_equals_prepare(setup):
 def test_cli_analyze_end_to_end(setup, tmp_path):
     from PIL import Image
 
-    from imuhoi_jax import cli, data
+    from imuhoi_jax import cli
+    from imuhoi_jax.io import data
 
     seq_path, cfg_path, out = tmp_path / "seq.npz", tmp_path / "cfg.json", tmp_path / "out"
     data.save_sequence(setup["seq"], seq_path)

@@ -1,4 +1,4 @@
-"""Baselines (imuhoi_jax.baselines): shapes, causality, the shared building blocks against
+"""Baselines (imuhoi_jax.model.baselines): shapes, causality, the shared building blocks against
 independent references, and a few-step training + evaluation smoke test.
 
 References: torch.nn.LSTM(bidirectional=True) (the stacked bidirectional LSTM), a numpy
@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 import torch
 
-from imuhoi_jax import body, dataset, inputs, model
-from imuhoi_jax import evaluate as E
-from imuhoi_jax import baselines as B
-from imuhoi_jax.baselines import common as C
-from imuhoi_jax.baselines import globalpose, tip
-from imuhoi_jax.optim import stage_labels
-from imuhoi_jax.train import TrainConfig, train
+from imuhoi_jax.model import body, inputs, pipeline as model
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.evaluation import evaluate as E
+from imuhoi_jax.model import baselines as B
+from imuhoi_jax.model.baselines import common as C
+from imuhoi_jax.model.baselines import globalpose, tip
+from imuhoi_jax.train.optim import stage_labels
+from imuhoi_jax.train.loop import TrainConfig, train
 
 TOL = 1e-5  # float32 agreement of two implementations of the same maths
 TINY_MODEL = dict(hand_vel_hidden=8, obj_vel_hidden=8, contact_hidden=8, global_hidden=8, poser_hidden=8,

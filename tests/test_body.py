@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body
+from imuhoi_jax.model import body
 
 TOL = 1e-5  # m
 

@@ -1,4 +1,4 @@
-"""imuhoi_jax.body_model against the smplx package (torch), on random model files in the real
+"""imuhoi_jax.model.body_model against the smplx package (torch), on random model files in the real
 key layout (tests/body_model_fixtures.py): .npz, python-2 chumpy .pkl, chumpy-free .pkl."""
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 from body_model_fixtures import FakeCh, Py2Pickler, random_model_arrays, write_random_model  # noqa: E402
 
-from imuhoi_jax import body_model as bm  # noqa: E402
-from imuhoi_jax.body import IMU_VERTICES  # noqa: E402
+from imuhoi_jax.model import body_model as bm  # noqa: E402
+from imuhoi_jax.model.body import IMU_VERTICES  # noqa: E402
 from imuhoi_jax.geometry import axis_angle_to_matrix  # noqa: E402
 
 smplx = pytest.importorskip("smplx")
@@ -215,7 +215,7 @@ def test_smpl24_joints_and_imu_vertices(files):
 
 
 def test_reexport_from_body():
-    from imuhoi_jax.body import BodyModel, body_model_forward, load_body_model
+    from imuhoi_jax.model.body import BodyModel, body_model_forward, load_body_model
 
     assert load_body_model is bm.load_body_model and body_model_forward is bm.body_model_forward
     assert BodyModel is bm.BodyModel

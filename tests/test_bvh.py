@@ -16,9 +16,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body, bvh
-from imuhoi_jax.bvh_file import _depth_first
-from imuhoi_jax.convert.common import Resampler
+from imuhoi_jax.model import body
+from imuhoi_jax.io import bvh
+from imuhoi_jax.io.bvh_file import _depth_first
+from imuhoi_jax.io.convert.common import Resampler
 
 FIXTURE = Path(__file__).parent / "fixtures" / "bvh" / "cmu_005_15_cut.bvh"
 BANDAI_FIXTURES = sorted((Path(__file__).parent / "fixtures" / "bvh").glob("bandai_*_cut.bvh"))
@@ -276,7 +277,7 @@ def test_cli_convert_bvh(tmp_path):
     out = tmp_path / "out"
     r = _convert(src, out)
     assert r.returncode == 0, r.stderr
-    from imuhoi_jax import data
+    from imuhoi_jax.io import data
 
     seq = data.load_sequence(out / "clip.npz")
     assert seq.n_frames == 40 and seq.contact.shape == (40, 2)
@@ -534,7 +535,7 @@ def test_cli_convert_bvh_bandai_and_mixed(tmp_path):
     out = tmp_path / "out"
     r = _convert(src, out, "--objects", "none")
     assert r.returncode == 0, r.stderr
-    from imuhoi_jax import data
+    from imuhoi_jax.io import data
 
     clip = data.load_manifest(out)["clips"]["walk"]
     assert clip["skeleton"] == "bandai" and clip["translation"] == "replace"
@@ -559,8 +560,8 @@ def test_cli_convert_bvh_bandai_and_mixed(tmp_path):
 
 
 # ------------------------------------------------------------------------------ the module split
-BVH_MODULES = ("bvh", "bvh_clip", "bvh_file", "bvh_translation", "bvh_kinematics", "bvh_cuts", "skeletons",
-               "retarget", "rest_pose")
+BVH_MODULES = ("io/bvh", "io/bvh_clip", "io/bvh_file", "io/bvh_translation", "io/bvh_kinematics", "io/skeletons",
+               "motion/bvh_cuts", "motion/retarget", "motion/rest_pose")  # under imuhoi_jax/
 
 
 def _private_uses(source: str) -> list:
@@ -586,6 +587,6 @@ def test_private_uses_reader():
 def test_bvh_modules_use_only_each_others_public_names():
     """The BVH modules (and rest_pose, which once took bvh's ``_axis_to_y`` and ``_fk_from_local``)
     import no private name from one another and reach into no module's privates."""
-    root = Path(bvh.__file__).parent
+    root = Path(bvh.__file__).parents[1]
     found = {m: _private_uses((root / f"{m}.py").read_text()) for m in BVH_MODULES}
     assert not any(found.values()), {m: f for m, f in found.items() if f}

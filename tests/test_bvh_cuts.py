@@ -13,10 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imuhoi_jax import body, bvh, cli, rest_pose
-from imuhoi_jax.convert import bvh as convert_bvh
-from imuhoi_jax.convert.common import forward_kinematics_np
-from imuhoi_jax.synth_motion import angle_of
+from imuhoi_jax.model import body
+from imuhoi_jax.io import bvh
+from imuhoi_jax import cli
+from imuhoi_jax.motion import rest_pose
+from imuhoi_jax.io.convert import bvh as convert_bvh
+from imuhoi_jax.io.convert.common import forward_kinematics_np
+from imuhoi_jax.motion.synth_motion import angle_of
 from test_bvh import _fk_err
 
 FIXTURES = Path(__file__).parent / "fixtures" / "bvh"

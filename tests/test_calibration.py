@@ -15,7 +15,11 @@ import jax
 import numpy as np
 import pytest
 
-from imuhoi_jax import calibration, dataset, inputs, load_weights, metrics, model
+from imuhoi_jax.io import calibration
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.model import inputs, pipeline as model
+from imuhoi_jax import load_weights
+from imuhoi_jax.evaluation import metrics
 from imuhoi_jax import rotations_np as rn
 
 ROOT = Path(__file__).parents[1]
@@ -100,7 +104,7 @@ def test_pos_err_with_recovered_calibration_within_10_percent():
 
 
 def test_cli_calibrate_and_infer(tmp_path):
-    from imuhoi_jax import data
+    from imuhoi_jax.io import data
 
     D = _mounts(np.random.default_rng(5))
     clip, _ = _still_clip("npose", D, 1.0, seconds=3.0)

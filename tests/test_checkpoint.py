@@ -8,8 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from imuhoi_jax.checkpoint import CheckpointError, TrainCheckpointer, load_params, save_weights
-from imuhoi_jax.optim import make_optimizer
+from imuhoi_jax.io.checkpoint import CheckpointError, TrainCheckpointer, load_params, save_weights
+from imuhoi_jax.train.optim import make_optimizer
 
 
 def toy_state():
@@ -62,7 +62,7 @@ def test_state_is_packed_and_leaf_by_leaf_checkpoints_still_restore(tmp_path):
     before it) restores to the same state through the same call."""
     import orbax.checkpoint as ocp
 
-    from imuhoi_jax.checkpoint import tree_checksums
+    from imuhoi_jax.io.checkpoint import tree_checksums
 
     state = toy_state()
     ck = TrainCheckpointer(tmp_path / "packed")
@@ -141,7 +141,7 @@ def test_orphaned_read_errors_dropped_main_program_errors_kept(monkeypatch):
     import sys
     import traceback
 
-    from imuhoi_jax import checkpoint
+    from imuhoi_jax.io import checkpoint
 
     shown = []
     monkeypatch.setattr(sys, "excepthook", lambda t, v, tb: shown.append("".join(traceback.format_exception(t, v, tb))))

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imuhoi_jax import data, dataset
+from imuhoi_jax.io import data
+from imuhoi_jax.motion import dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "weights" / "imuhoi-synth-v1"

@@ -9,8 +9,10 @@ from convert_fixtures import (BEHAVE_MISSING, BEHAVE_OBJ_LAG, BEHAVE_RECORDINGS,
                               behave_object_track, box_mesh, frame_time_str, reference_forward,
                               write_behave, write_body_models)
 
-from imuhoi_jax import body, body_model, cli, data
-from imuhoi_jax.convert import behave, common
+from imuhoi_jax.model import body, body_model
+from imuhoi_jax import cli
+from imuhoi_jax.io import data
+from imuhoi_jax.io.convert import behave, common
 
 TOL_POS = 2e-4  # m: float32 model forward + storage
 C_CAM = np.diag([1.0, -1.0, -1.0])  # 180° about x

@@ -10,8 +10,8 @@ import pytest
 from convert_fixtures import (IMHD_RECORDINGS, imhd_up_rotation, lowpass121, mat_of, rot_x, rot_y,
                               rot_z, write_body_models, write_imhd)
 
-from imuhoi_jax import data
-from imuhoi_jax.convert import common, imhd
+from imuhoi_jax.io import data
+from imuhoi_jax.io.convert import common, imhd
 
 TOL_POS = 1e-4
 OPTS = common.ConvertOptions(progress=False, crop=("train", "val", "test"))

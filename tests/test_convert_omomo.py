@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from convert_fixtures import CARRY, OMOMO_FPS, fk_np, omomo_reference, rot_x, rot_z, write_omomo
 
-from imuhoi_jax import body, cli, data
-from imuhoi_jax.convert import common, omomo
+from imuhoi_jax.model import body
+from imuhoi_jax import cli
+from imuhoi_jax.io import data
+from imuhoi_jax.io.convert import common, omomo
 
 TOL_POS = 1e-4  # m: float32 storage of metre-scale positions
 TOL_ROT = 1e-5
@@ -258,7 +260,7 @@ def test_body_model_places_imus_on_the_mesh(conv, tmp_path):
     assert not np.allclose(seq.imu_acc, ref.imu_acc, atol=1e-3)
     # reference: the model posed on frames 26..34 (source Z-up frame), IMU vertices moved by the
     # skeleton-minus-model pelvis offset, turned to Y-up; acceleration at frame 30
-    from imuhoi_jax import body_model
+    from imuhoi_jax.model import body_model
 
     model = body_model.load_body_model(tmp_path / "SMPLH_MALE.npz")
     fr = np.arange(26, 35)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import data
+from imuhoi_jax.io import data
 
 T = 20
 

@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body, data, dataset, imu
-from imuhoi_jax.imu import NoiseConfig
+from imuhoi_jax.model import body
+from imuhoi_jax.io import data
+from imuhoi_jax.motion import dataset, imu
+from imuhoi_jax.motion.imu import NoiseConfig
 
 FPS = 30.0
 

@@ -1,4 +1,4 @@
-"""Data parallel and multi-process training (imuhoi_jax.distributed, issue 15) and on-demand reading.
+"""Data parallel and multi-process training (imuhoi_jax.train.distributed, issue 15) and on-demand reading.
 
 The sharded runs happen in subprocesses: ``--xla_force_host_platform_device_count`` must be set
 before JAX starts, and ``jax.distributed`` joins a process for its lifetime. References: the same
@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imuhoi_jax import data, dataset
-from imuhoi_jax.train import SAMPLER_KEYS, TrainConfig
+from imuhoi_jax.io import data
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.train.loop import SAMPLER_KEYS, TrainConfig
 
 ROOT = Path(__file__).parent.parent
 TINY = ROOT / "experiments" / "configs" / "tiny.json"
@@ -39,11 +40,11 @@ WORKER = textwrap.dedent("""
     import json, sys
     import numpy as np
     a = json.loads(sys.argv[1])
-    from imuhoi_jax import distributed
+    from imuhoi_jax.train import distributed
     if a.get("dist"):
         distributed.initialize(*a["dist"])
     import jax
-    from imuhoi_jax.train import TrainConfig, train
+    from imuhoi_jax.train.loop import TrainConfig, train
     out = {}
     for name, workdir, kw in a["jobs"]:
         c = TrainConfig.from_dict({**a["config"], **kw.pop("config", {})})
@@ -153,7 +154,7 @@ def test_two_devices_match_one_device(two_devices):
 def _load_npz_weights(folder):
     import jax
 
-    from imuhoi_jax.checkpoint import load_weights
+    from imuhoi_jax.io.checkpoint import load_weights
 
     p, _ = load_weights(folder)
     return {"w/" + jax.tree_util.keystr(k): np.asarray(v) for k, v in jax.tree_util.tree_flatten_with_path(p)[0]}

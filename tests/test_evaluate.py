@@ -14,9 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from imuhoi_jax import body, cli, dataset, inputs, model
-from imuhoi_jax import evaluate as E
-from imuhoi_jax import plausibility as P
+from imuhoi_jax.model import body, inputs, pipeline as model
+from imuhoi_jax import cli
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.evaluation import evaluate as E
+from imuhoi_jax.evaluation import plausibility as P
 
 TOL_CM = 1e-3  # cm: float32 positions ~1 m, padded vs unpadded / batched vs alone agree to ~1e-5 cm
 RTOL = 1e-4
@@ -214,7 +216,7 @@ def test_curves(setup):
 
 
 def test_cli_eval_weights(setup, capsys):
-    from imuhoi_jax.checkpoint import save_weights
+    from imuhoi_jax.io.checkpoint import save_weights
 
     root = setup["root"]
     save_weights(root / "w", setup["params"], CFG.to_dict())

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imuhoi_jax import cli, data, sensors
+from imuhoi_jax import cli
+from imuhoi_jax.io import data, sensors
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "imuhoi_jax" / "assets" / "example-files"

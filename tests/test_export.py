@@ -14,7 +14,8 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from imuhoi_jax import dataset, export, objects
+from imuhoi_jax.motion import dataset, objects
+from imuhoi_jax.io import export
 
 STRIDE = 4
 TOL = 1e-5  # m; float32 vertex storage of positions of a few metres

@@ -1,4 +1,4 @@
-"""The model-family interface (imuhoi_jax.family): both families implement all of it, IMU-HOI's
+"""The model-family interface (imuhoi_jax.model.family): both families implement all of it, IMU-HOI's
 stage losses are the sum of the stages' terms computed straight from the model and losses
 functions (and Stage I's against numpy formulas), and the training loop imports no baseline.
 
@@ -15,14 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from imuhoi_jax import family as F
-from imuhoi_jax import inputs, model
-from imuhoi_jax import losses as L
-from imuhoi_jax.baselines import BaselineConfig
+from imuhoi_jax.model import family as F
+from imuhoi_jax.model import inputs, pipeline as model
+from imuhoi_jax.model import losses as L
+from imuhoi_jax.model.baselines import BaselineConfig
 from imuhoi_jax.commands.bench import train_windows
-from imuhoi_jax.train import TrainConfig
+from imuhoi_jax.train.loop import TrainConfig
 
-PKG = Path(F.__file__).parent
+PKG = Path(F.__file__).parents[1]  # imuhoi_jax/
 TINY_MODEL = dict(hand_vel_hidden=8, obj_vel_hidden=8, contact_hidden=8, global_hidden=8, poser_hidden=8,
                   foot_hidden=8, trunk_hidden=8, fk_hidden=8, gate_hidden=8, hand_vel_layers=1, obj_vel_layers=1,
                   fk_layers=1)  # fmt: skip
@@ -76,7 +76,7 @@ def test_family_implements_the_whole_interface(name):
 def test_imuhoi_eval_parts_are_evaluates_model_parts(params):
     """What ``evaluate.model_parts`` computes for IMU-HOI today (so it can become
     ``family_of(cfg).eval_parts``): Stage I, the body, the root and every head on a given root."""
-    from imuhoi_jax import evaluate as E
+    from imuhoi_jax.evaluation import evaluate as E
 
     x, init = _one_sequence(MCFG)
     root = jnp.asarray(init.root)[None].repeat(20, 0) + 0.1  # objects re-run on another root
@@ -126,8 +126,8 @@ def test_families_are_found_by_config_and_by_saved_meta():
 
 
 def test_shipped_weights_load_through_the_family():
-    from imuhoi_jax import shipped
-    from imuhoi_jax.checkpoint import load_weights
+    from imuhoi_jax.io import shipped
+    from imuhoi_jax.io.checkpoint import load_weights
 
     name = shipped.default()
     params, cfg = F.load_weights(name)
@@ -228,7 +228,7 @@ def test_baseline_validation_is_each_stage_loss(batch):
     the family's extra weights under the config's) equals that stage's own loss without
     augmentation; ``--stage`` runs the family's curriculum up to the stage."""
     from imuhoi_jax.commands.train import curriculum_until
-    from imuhoi_jax.train import _stage_fns, stage_losses
+    from imuhoi_jax.train.loop import _stage_fns, stage_losses
 
     bl = {"backbone": "transpose", "variant": "star", **TINY_BASELINE}
     tc = TrainConfig(model=TINY_MODEL, baseline=bl, augment={}, weights={"leaf_joints": 3.0},
@@ -245,7 +245,7 @@ def test_baseline_validation_is_each_stage_loss(batch):
 
 
 # ------------------------------------------------------------------------------ the loop knows no family
-TRAINING_LOOP = ("train.py", "train_config.py", "train_steps.py", "family.py")
+TRAINING_LOOP = ("train/loop.py", "train/config.py", "train/steps.py", "model/family.py")
 
 
 def _imports(path):
@@ -263,8 +263,8 @@ def test_training_loop_imports_no_baseline_and_does_not_branch_on_one(module):
     path = PKG / module
     for mod, names in _imports(path):
         assert "baselines" not in mod.split(".") and "baselines" not in names, (module, mod, names)
-        assert "imuhoi_family" not in mod.split(".") or module == "train.py", (module, mod)  # train re-exports names
-    if module in ("train.py", "train_steps.py"):  # the loop (train_config validates the config's baseline field)
+        assert "imuhoi_family" not in mod.split(".") or module == "train/loop.py", (module, mod)  # the loop re-exports names
+    if module in ("train/loop.py", "train/steps.py"):  # the loop (train_config validates the config's baseline field)
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, (ast.If, ast.IfExp)):
                 assert "baseline" not in ast.unparse(node.test), (module, ast.unparse(node.test))
@@ -272,9 +272,9 @@ def test_training_loop_imports_no_baseline_and_does_not_branch_on_one(module):
 
 def test_shipped_needs_nothing_of_checkpoint():
     """checkpoint -> shipped only (the import circle between them is gone); the error is one class."""
-    from imuhoi_jax import checkpoint, shipped
+    from imuhoi_jax.io import checkpoint, shipped
 
-    assert not [m for m, _ in _imports(PKG / "shipped.py") if m.split(".")[-1] == "checkpoint"]
+    assert not [m for m, _ in _imports(PKG / "io" / "shipped.py") if m.split(".")[-1] == "checkpoint"]
     assert checkpoint.CheckpointError is shipped.CheckpointError
     with pytest.raises(checkpoint.CheckpointError, match="no shipped weights of that name"):
         shipped.path("no-such-weights")

@@ -11,7 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from imuhoi_jax import dataset, inputs, load_weights, model, nn, train
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.model import inputs, pipeline as model, nn
+from imuhoi_jax import load_weights
+from imuhoi_jax.train import loop as train
 
 ROOT = Path(__file__).resolve().parents[1]
 WEIGHTS = ROOT / "weights" / "imuhoi-synth-v1"
@@ -210,7 +213,8 @@ def test_run_without_hoisted_lstm_inputs_equals_run(tiny, tiny_ref):
 
 SPLIT_SCRIPT = """
 import jax, numpy as np
-from imuhoi_jax import dataset, inputs, model
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.model import inputs, pipeline as model
 assert len(jax.devices()) == 2, jax.devices()
 model.MIN_ROWS_PER_DEVICE, model.IN_LOOP_MIN_ROWS = 1, 1  # a tiny batch takes the large-batch path
 cfg = model.ModelConfig(**{tiny})

@@ -10,10 +10,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from imuhoi_jax import compose, dataset, imu, inputs, objects, realmotion
-from imuhoi_jax.compose import ComposeConfig, _lowest, _rest_tilt_deg, _vertices
+from imuhoi_jax.motion import compose, dataset, imu, objects, realmotion
+from imuhoi_jax.model import inputs
+from imuhoi_jax.motion.compose import ComposeConfig, _lowest, _rest_tilt_deg, _vertices
 from imuhoi_jax.rotations_np import geodesic_deg, orthonormality_error
-from imuhoi_jax.synth import SynthConfig, _generate, generate_motion
+from imuhoi_jax.motion.synth import SynthConfig, _generate, generate_motion
 
 GRASP = ComposeConfig(grasp_random=1.0)
 FPS = 30.0
@@ -209,7 +210,8 @@ def test_init_state_in_the_object_imu_frame(library):
 
 # ---------------------------------------------------------------------------- the generator
 def test_synth_cli_grasp_random(tmp_path, capsys):
-    from imuhoi_jax import cli, data
+    from imuhoi_jax import cli
+    from imuhoi_jax.io import data
 
     base = ["synth", "--n-train", "0", "--n-val", "0", "--n-test", "2", "--n-long", "0", "--seed", "3"]
     assert cli.main([*base, "--out", str(tmp_path / "bad"), "--grasp-random", "2"]) == 2

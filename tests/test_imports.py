@@ -161,7 +161,7 @@ def test_relative_import_beyond_the_package_is_an_error(tmp_path):
 # ------------------------------------------------------------------------------ the package
 def test_package_has_no_import_cycle():
     graph = import_graph()
-    assert len(graph) > 50 and "imuhoi_jax.model" in graph["imuhoi_jax"]  # the reader sees the package
+    assert len(graph) > 50 and "imuhoi_jax.model.pipeline" in graph["imuhoi_jax"]  # the reader sees the package
     allowed = {m: {n for n in imported if (m, n) not in KNOWN_CYCLE_EDGES} for m, imported in graph.items()}
     found = cycles(allowed)
     assert not found, "import cycles in imuhoi_jax (each line: the modules of one cycle):\n" + "\n".join(
@@ -171,6 +171,6 @@ def test_package_has_no_import_cycle():
 
 def test_no_module_over_max_lines():
     lengths = {p.relative_to(ROOT.parent).as_posix(): _line_count(p) for p in sorted(ROOT.rglob("*.py"))}
-    assert len(lengths) > 50 and "imuhoi_jax/model.py" in lengths
+    assert len(lengths) > 50 and "imuhoi_jax/model/pipeline.py" in lengths
     too_long = {p: n for p, n in lengths.items() if n > MAX_LINES and p not in KNOWN_LONG_MODULES}
     assert not too_long, f"modules over {MAX_LINES} lines (split them by cohesion): {too_long}"

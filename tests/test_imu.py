@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body, imu
-from imuhoi_jax.imu import GRAVITY, NoiseConfig
+from imuhoi_jax.model import body
+from imuhoi_jax.motion import imu
+from imuhoi_jax.motion.imu import GRAVITY, NoiseConfig
 
 FPS = 30.0
 DT = 1.0 / FPS

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from imuhoi_jax import losses
+from imuhoi_jax.model import losses
 
 RTOL = 1e-5
 
@@ -66,7 +66,7 @@ def test_gate_branch_term_is_the_cross_entropy_to_the_holding_hand():
     branch that follows the object (the holding hand; half each in a two-hand hold; the IMU
     branch when no hand holds), averaged over the valid frames (numpy); padded frames count for
     nothing, and a gate that weighs the right branch fully scores (almost) zero."""
-    from imuhoi_jax.train import stage3_terms
+    from imuhoi_jax.train.loop import stage3_terms
 
     rng = np.random.default_rng(0)
     B, T = 2, 7

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body
-from imuhoi_jax import metrics as M
+from imuhoi_jax.model import body
+from imuhoi_jax.evaluation import metrics as M
 
 TOL_CM = 1e-3  # float32 positions of ~1 m: 1e-7 m noise, far below 1e-5 m
 TOL_DEG = 1e-3
@@ -25,7 +25,7 @@ def SEQ_JIT(pred, gt, mask, fps=FPS):
 
 
 def np_fk(offsets, pose, root):
-    """Forward kinematics in numpy (independent of imuhoi_jax.body). -> (global_rot, joints)."""
+    """Forward kinematics in numpy (independent of imuhoi_jax.model.body). -> (global_rot, joints)."""
     g, p = [pose[:, 0]], [root]
     for j in range(1, 24):
         par = body.SMPL_PARENTS[j]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body, inputs, model, nn, stage1, stage2, stage3
+from imuhoi_jax.model import body, inputs, pipeline as model, nn, stage1, stage2, stage3
 
 TOL = 1e-5  # run vs step / vmap vs single: float32 rounding of different matmul shapes
 # hidden sizes 8-16, one LSTM layer except the posers (2): few scans, fast compilation; fused heads
@@ -538,7 +538,7 @@ def test_fused_init_shifts_only_the_fused_recurrence(setup, main_out):
 def test_gate_branch_target():
     """The gate's target from contact: the holding hand's FK branch, halves in a two-hand hold,
     the IMU branch when no hand holds."""
-    from imuhoi_jax.train import gate_branch_target
+    from imuhoi_jax.train.loop import gate_branch_target
 
     c = jnp.array([[False, False], [True, False], [False, True], [True, True]])
     np.testing.assert_allclose(np.asarray(gate_branch_target(c)),
@@ -548,7 +548,7 @@ def test_gate_branch_target():
 def test_gate_contact_cap():
     """cfg.gate_contact_cap: each FK weight times its hand's contact probability, the IMU branch
     takes the rest (numpy), and analysis.gate_weights applies the same cap."""
-    from imuhoi_jax import analysis
+    from imuhoi_jax.evaluation import analysis
 
     rng = np.random.default_rng(1)
     z = rng.normal(0, 2, (9, 3)).astype(np.float32)

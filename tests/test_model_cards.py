@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from imuhoi_jax import cli, shipped
+from imuhoi_jax import cli
+from imuhoi_jax.io import shipped
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDERS = sorted(p for p in (ROOT / "weights").iterdir() if (p / "config.json").is_file())

@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body, data, dataset, motion_export
+from imuhoi_jax.model import body
+from imuhoi_jax.io import data, motion_export
+from imuhoi_jax.motion import dataset
 
 ROOT = Path(__file__).parents[1]
 
@@ -114,7 +116,7 @@ def test_bvh_gimbal_lock_and_errors(tmp_path):
     pose[:, 18] = Rotation.from_euler("ZYX", [[0.3, 90, 0.0], [10, -90, 5], [0, 89.9999, 3], [170, 45, -170]],
                                       degrees=True).as_matrix()  # fmt: skip
     root = np.zeros((T, 3)) + [0, 0.9, 0]
-    from imuhoi_jax.body import forward_kinematics
+    from imuhoi_jax.model.body import forward_kinematics
 
     _, J = forward_kinematics(body.default_offsets(), pose, root)
     motion_export.write_bvh({"pose": pose, "root": root, "joints": np.asarray(J)}, tmp_path / "g.bvh")
@@ -188,9 +190,9 @@ def test_rrd_without_rerun_is_a_clear_error(seq, tmp_path, monkeypatch):
 
 
 def test_bvh_round_trip_through_the_importer(seq, tmp_path):
-    """Our export -> imuhoi_jax.bvh (the BVH importer of issue 12, skeleton auto, rest = zero
+    """Our export -> imuhoi_jax.io.bvh (the BVH importer of issue 12, skeleton auto, rest = zero
     pose) reproduces the predicted joints within 1e-4 m."""
-    from imuhoi_jax import bvh
+    from imuhoi_jax.io import bvh
 
     p = tmp_path / "m.bvh"
     motion_export.write_bvh(_pred(seq), p)

@@ -1,5 +1,5 @@
 """BVH import checks at the precision the code reaches (issue 31 item 6): each test here fails
-under a small change to the BVH retarget (imuhoi_jax/retarget.py) that the rest of the suite let through (named per test).
+under a small change to the BVH retarget (imuhoi_jax/motion/retarget.py) that the rest of the suite let through (named per test).
 
 References are independent of bvh.py's own FK: SMPL forward kinematics in a few lines of numpy
 below, body.default_offsets' proportions, and the input motion itself."""
@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body, bvh, cli, data
+from imuhoi_jax.model import body
+from imuhoi_jax.io import bvh, data
+from imuhoi_jax import cli
 
 FIXTURES = Path(__file__).parent / "fixtures" / "bvh"
 BANDAI_FIXTURES = sorted(FIXTURES.glob("bandai_*_cut.bvh"))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from imuhoi_jax import nn
+from imuhoi_jax.model import nn
 
 TOL = 1e-5
 T, B, N_IN, H, L = 25, 3, 7, 16, 2

@@ -6,7 +6,7 @@ import numpy as np
 import optax
 import pytest
 
-from imuhoi_jax.optim import STAGES, make_optimizer, stage_labels, step_decay
+from imuhoi_jax.train.optim import STAGES, make_optimizer, stage_labels, step_decay
 
 
 def toy_params():

@@ -20,8 +20,11 @@ import jax
 import numpy as np
 import pytest
 
-from imuhoi_jax import cli, dataset, inputs, jitcache, model, shipped
-from imuhoi_jax.checkpoint import CheckpointError, load_weights
+from imuhoi_jax import cli, jitcache
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.model import inputs, pipeline as model
+from imuhoi_jax.io import shipped
+from imuhoi_jax.io.checkpoint import CheckpointError, load_weights
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(hand_vel_hidden=8, hand_vel_layers=1, obj_vel_hidden=8, obj_vel_layers=1, contact_hidden=8,
@@ -102,7 +105,7 @@ def test_load_weights_takes_a_shipped_name():
 
 
 def test_cli_unknown_weights_name_is_one_line_listing_the_shipped(tmp_path, capfd):
-    from imuhoi_jax import data
+    from imuhoi_jax.io import data
 
     data.save_sequence(dataset.make_sequence(0, 1.0), tmp_path / "x.npz")
     rc = cli.main(["infer", "--weights", "no-such-weights", "--input", str(tmp_path / "x.npz"),
@@ -247,7 +250,7 @@ def test_corrupt_and_foreign_cache_entries_never_break_a_run(tmp_path):
     a truncated entry and an entry overwritten with random bytes: the next run still succeeds, with
     the same numbers as a run without any cache, and the broken entries are replaced."""
     seq = dataset.make_sequence(1, 2.0)
-    from imuhoi_jax import data
+    from imuhoi_jax.io import data
 
     sp = tmp_path / "seq.npz"
     data.save_sequence(seq, sp)

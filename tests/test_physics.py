@@ -16,7 +16,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import imu, inputs, model, physics, train
+from imuhoi_jax.motion import imu
+from imuhoi_jax.model import inputs, pipeline as model, physics
+from imuhoi_jax.train import loop as train
 from tests.test_model import SMALL, assert_outputs_close, np_frames, random_sequence, stream
 
 FPS = 30.0

@@ -1,4 +1,4 @@
-"""`imuhoi_jax.plausibility` against analytic motions, the fixtures' mocap ground truth, and
+"""`imuhoi_jax.evaluation.plausibility` against analytic motions, the fixtures' mocap ground truth, and
 `imuhoi infer` on the MTw example export (docs/metrics.md "Plausibility").
 
 References: bodies built here in numpy (the default body's rest pose moved along analytic paths),
@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from imuhoi_jax import body, bvh
-from imuhoi_jax import plausibility as P
+from imuhoi_jax.model import body
+from imuhoi_jax.io import bvh
+from imuhoi_jax.evaluation import plausibility as P
 
 FPS = 30.0
 HEIGHT = 1.75

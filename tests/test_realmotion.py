@@ -9,9 +9,11 @@ import re
 import numpy as np
 import pytest
 
-from imuhoi_jax import body, compose, data, dataset, realmotion
-from imuhoi_jax.compose import ComposeConfig, _lowest, _tilt_deg, _vertices
-from imuhoi_jax.objects import WRIST_STANDOFF
+from imuhoi_jax.model import body
+from imuhoi_jax.motion import compose, dataset, realmotion
+from imuhoi_jax.io import data
+from imuhoi_jax.motion.compose import ComposeConfig, _lowest, _tilt_deg, _vertices
+from imuhoi_jax.motion.objects import WRIST_STANDOFF
 
 SHARED_MOCAP = realmotion.Path(__file__).resolve().parents[2] / "shared" / "mocap" / "cmu"
 
@@ -35,7 +37,7 @@ def test_library_splits_by_subject(library):
 
 @pytest.mark.skipif(not SHARED_MOCAP.is_dir(), reason="shared/mocap not beside the checkout")
 def test_library_matches_fresh_retarget(library):
-    from imuhoi_jax import bvh
+    from imuhoi_jax.io import bvh
 
     for c in library[::9]:
         r = bvh.retarget(bvh.read_bvh(SHARED_MOCAP / f"{c.name}.bvh"), skeleton="cc", fps=30.0)
@@ -89,7 +91,7 @@ def test_reverse_plays_backwards(library):
 def test_crouch_flexes_hips_bends_knees_keeps_the_standing_foot(library):
     """Analytic: in the pelvis frame each thigh turns forward by deg about x and each shank back by
     deg; the feet keep their world orientation; where one foot clearly stands, it does not move."""
-    from imuhoi_jax.synth_motion import rot_axis
+    from imuhoi_jax.motion.synth_motion import rot_axis
 
     c = library[0]
     np.testing.assert_allclose(realmotion.crouch(c, 0.0).root, c.root, atol=1e-12)
@@ -129,7 +131,7 @@ def test_stride_scales_the_swing_and_the_path_keeps_the_standing_foot(library):
     """Analytic: the hips' and knees' deviations from their clip-mean rotation scale by k (k = 1 is
     the identity), the ankles keep theirs; the path and the thighs' forward swing in the pelvis
     frame shrink with k; where one foot clearly stands, its per-frame step is the original one."""
-    from imuhoi_jax.synth_motion import R_to_aa
+    from imuhoi_jax.motion.synth_motion import R_to_aa
 
     c = library[0]  # 002_01, a walk
     np.testing.assert_allclose(realmotion.stride(c, 1.0).root, c.root, atol=1e-9)

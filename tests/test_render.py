@@ -1,4 +1,4 @@
-"""Quick-look renderer (imuhoi_jax.render) and the `imuhoi render` command: output files open with
+"""Quick-look renderer (imuhoi_jax.evaluation.render) and the `imuhoi render` command: output files open with
 PIL and have the documented frame counts and pixel sizes."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from imuhoi_jax import render
-from imuhoi_jax.synth import generate_motion
+from imuhoi_jax.evaluation import render
+from imuhoi_jax.motion.synth import generate_motion
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +20,7 @@ def motion():
 
 def _sequence_file(motion, path):
     """A schema-1 sequence file (IMU fields are placeholders: the renderer draws ground truth)."""
-    from imuhoi_jax import data
+    from imuhoi_jax.io import data
 
     T = motion["pose"].shape[0]
     eye = np.eye(3, dtype=np.float32)

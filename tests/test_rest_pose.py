@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body, bvh, rest_pose
+from imuhoi_jax.model import body
+from imuhoi_jax.io import bvh
+from imuhoi_jax.motion import rest_pose
 
 BANDAI_FIXTURES = sorted((Path(__file__).parent / "fixtures" / "bvh").glob("bandai_*_cut.bvh"))
 # the solved rest puts each bone exactly onto its target (measured: 0.0 on the three fixtures)

@@ -7,7 +7,7 @@ import json
 import re
 from pathlib import Path
 
-from imuhoi_jax.evaluate import display_path
+from imuhoi_jax.evaluation.evaluate import display_path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULT_FILES = sorted([*ROOT.glob("experiments/results/*.md"), *ROOT.glob("experiments/results/*.json"),

@@ -18,9 +18,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import data, dataset, sensors
+from imuhoi_jax.io import data, sensors
+from imuhoi_jax.motion import dataset
 from imuhoi_jax import rotations_np as rn
-from imuhoi_jax.sensors import readers
+from imuhoi_jax.io.sensors import readers
 
 FIX = Path(__file__).parent / "fixtures" / "imu_exports"
 DOT_RT = FIX / "xsens-dot-realtime"

@@ -16,7 +16,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from imuhoi_jax import cli, data, dataset, model, stream
+from imuhoi_jax import cli
+from imuhoi_jax.io import data, stream
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.model import pipeline as model
 from tests.test_sensors import TINY
 
 

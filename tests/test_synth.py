@@ -1,7 +1,7 @@
-"""Property tests of the procedural HOI generator (imuhoi_jax.synth) and its object catalogue.
+"""Property tests of the procedural HOI generator (imuhoi_jax.motion.synth) and its object catalogue.
 
 References are independent of the generator's own maths: joint positions against the JAX FK of
-imuhoi_jax.body, rotation angles/axes via scipy's Rotation, distances to the object surface via
+imuhoi_jax.model.body, rotation angles/axes via scipy's Rotation, distances to the object surface via
 dense samples of the trimesh mesh (scipy cKDTree). Tolerances are named next to each check.
 """
 
@@ -12,9 +12,9 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from imuhoi_jax import body
-from imuhoi_jax.objects import OBJECTS, WRIST_STANDOFF, object_mesh, surface_distance
-from imuhoi_jax.synth import ACTIVITIES, SynthConfig, generate_motion
+from imuhoi_jax.model import body
+from imuhoi_jax.motion.objects import OBJECTS, WRIST_STANDOFF, object_mesh, surface_distance
+from imuhoi_jax.motion.synth import ACTIVITIES, SynthConfig, generate_motion
 
 FPS = 30.0
 SLIP_MAX = 0.01  # m/frame, stance foot (ball joint) slip

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from imuhoi_jax import dataset
-from imuhoi_jax.synth import ACTIVITIES, generate_motion
+from imuhoi_jax.motion import dataset
+from imuhoi_jax.motion.synth import ACTIVITIES, generate_motion
 
 REFERENCE = Path(__file__).parent / "fixtures" / "synth_reference.npz"
 STRIDE = 127
@@ -44,9 +44,10 @@ def _motions() -> dict:
 
 def _dataset(directory) -> dict:
     """build_dataset(directory, 6, 2, 2, 1, seed=16, long_duration_s=(20, 30)) -> {"dataset/<file>/<key>": array},
-    with the manifest as "dataset/manifest", less the sha256 of the file bytes and the build time."""
+    with the manifest as "dataset/manifest", less the sha256 of the file bytes, the build time and
+    ``created_by`` (the package version and the builder's module path: provenance, not data)."""
     m = dataset.build_dataset(directory, 6, 2, 2, 1, seed=16, progress=False, long_duration_s=(20.0, 30.0))
-    m = {k: v for k, v in m.items() if k not in ("sha256", "build_seconds")}
+    m = {k: v for k, v in m.items() if k not in ("sha256", "build_seconds", "created_by")}
     out = {"dataset/manifest": np.asarray(json.dumps(m, sort_keys=True))}
     for f in sorted(Path(directory).glob("*.npz")):
         with np.load(f) as z:

@@ -9,8 +9,8 @@ import jax
 import numpy as np
 import pytest
 
-from imuhoi_jax.checkpoint import CheckpointError, load_weights
-from imuhoi_jax.train import STAGE_ORDER, TrainConfig, train
+from imuhoi_jax.io.checkpoint import CheckpointError, load_weights
+from imuhoi_jax.train.loop import STAGE_ORDER, TrainConfig, train
 
 CONFIG = Path(__file__).parent.parent / "experiments" / "configs" / "tiny.json"
 TRAINED = {"1": ("stage1",), "2": ("stage2",), "3": ("stage3",), "joint": ("stage2", "stage3")}
@@ -134,8 +134,8 @@ def test_beta_tau_fixed_unless_learnable(curriculum):
 def test_shared_validation_program_gives_each_stage_its_loss(curriculum):
     """The one validation program (every loss group) summed per stage equals the stage's own loss
     (``stage_losses`` without augmentation), for the Stage I group and the joint stage's groups."""
-    from imuhoi_jax import dataset
-    from imuhoi_jax.train import SAMPLER_KEYS, _stage_fns, _strip, stage_losses
+    from imuhoi_jax.motion import dataset
+    from imuhoi_jax.train.loop import SAMPLER_KEYS, _stage_fns, _strip, stage_losses
 
     cfg, work, after = curriculum
     mcfg = cfg.network_config()
@@ -159,11 +159,11 @@ def test_fused_init_noise_perturbs_only_training_starts(monkeypatch):
 
     import jax.numpy as jnp
 
-    from imuhoi_jax import losses, model
-    from imuhoi_jax import train as T
+    from imuhoi_jax.model import losses, pipeline as model
+    from imuhoi_jax.train import loop as T
 
     try:
-        from imuhoi_jax.imuhoi_family import group_terms
+        from imuhoi_jax.model.imuhoi_family import group_terms
     except ImportError:  # before the model-family split (train._main_terms then)
         group_terms = T._main_terms
 

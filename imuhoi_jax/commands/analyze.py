@@ -55,12 +55,12 @@ def _model(args):
 
     import jax
 
-    from imuhoi_jax import model
+    from imuhoi_jax.model import pipeline as model
 
     if args.weights:
         if args.config:
             raise ValueError("give either --weights (which carries its config.json) or --config, not both")
-        from imuhoi_jax.checkpoint import load_weights
+        from imuhoi_jax.io.checkpoint import load_weights
 
         params, cfg = load_weights(args.weights)
         return params, cfg, False
@@ -86,8 +86,8 @@ def main(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from imuhoi_jax import analysis
-    from imuhoi_jax.data import load_sequence
+    from imuhoi_jax.evaluation import analysis
+    from imuhoi_jax.io.data import load_sequence
 
     if args.window < 1:
         print(f"imuhoi analyze: error: --window must be >= 1, found {args.window}", file=sys.stderr)

@@ -64,7 +64,8 @@ def random_sequence(T: int, seed: int = 0) -> dict:
     """A random schema-1 sequence with frame-0 ground truth (for S0)."""
     import numpy as np
 
-    from imuhoi_jax import body, geometry
+    from imuhoi_jax.model import body
+    from imuhoi_jax import geometry
 
     rng = np.random.default_rng(seed)
     R = np.asarray(geometry.axis_angle_to_matrix(np.cumsum(rng.normal(0, 0.05, (T, 7, 3)), 0).astype(np.float32)))
@@ -110,7 +111,7 @@ class Bench:
         import jax
         import numpy as np
 
-        from imuhoi_jax import inputs, model
+        from imuhoi_jax.model import inputs, pipeline as model
 
         self.cfg, self.T, self.batch_sizes = cfg, T, tuple(batch_sizes)
         self.xla_options = opts = model.compiler_options() if xla_options else {}
@@ -225,7 +226,8 @@ def train_windows(n: int, W: int, fps: float = 30.0, seed: int = 0) -> dict:
     (``train.SAMPLER_KEYS`` as (n, W, ...), offsets (n, 24, 3), mask (n, W) all True)."""
     import numpy as np
 
-    from imuhoi_jax import dataset, train
+    from imuhoi_jax.motion import dataset
+    from imuhoi_jax.train import loop as train
 
     seq = dataset.make_sequence(seed, n * W / fps + 1.0, fps)
     out = {}
@@ -253,7 +255,7 @@ class TrainBench:
         import jax
         import jax.numpy as jnp
 
-        from imuhoi_jax import distributed, train
+        from imuhoi_jax.train import distributed, loop as train
 
         n = batch["mask"].shape[0]
         self.devices = devices if devices > 1 and n % devices == 0 else 1  # as `imuhoi train --devices N`
@@ -504,7 +506,7 @@ def main(args) -> int:
     import json
     import sys
 
-    from imuhoi_jax import model
+    from imuhoi_jax.model import pipeline as model
 
     try:
         if args.config:

@@ -1,7 +1,7 @@
 """`imuhoi calibrate`: sensor-to-bone mountings, heading and accelerometer bias from a still pose.
 
 The recording (an `imuhoi import-imu` output) starts with the subject standing still in a T-pose
-or N-pose for ``--seconds``; see imuhoi_jax.calibration and docs/sensors.md.
+or N-pose for ``--seconds``; see imuhoi_jax.io.calibration and docs/sensors.md.
 """
 
 HELP = "calibrate sensor mountings + heading from a still T-pose / N-pose at the start of a recording"
@@ -29,7 +29,7 @@ def add_arguments(p):
 def main(args) -> int:
     import sys
 
-    from imuhoi_jax import calibration, data
+    from imuhoi_jax.io import calibration, data
 
     try:
         seq = data.load_sequence(args.input)

@@ -76,7 +76,7 @@ def add_arguments(p):
 
 
 def options_from_args(args):
-    from imuhoi_jax.convert import ConvertOptions
+    from imuhoi_jax.io.convert import ConvertOptions
 
     crop = args.crop or _DEFAULT_CROP[args.dataset]
     crop = {"none": (), "train": ("train", "val"), "all": ("train", "val", "test")}[crop]
@@ -91,8 +91,8 @@ def options_from_args(args):
 def _main_bvh(args) -> int:
     import sys
 
-    from imuhoi_jax.bvh_clip import BVHError
-    from imuhoi_jax.convert import bvh
+    from imuhoi_jax.io.bvh_clip import BVHError
+    from imuhoi_jax.io.convert import bvh
 
     try:
         m = bvh.convert(args.root, args.out, skeleton=args.skeleton, rest=args.rest, height=args.height,
@@ -128,7 +128,7 @@ def report_lines(manifest) -> list[str]:
 def main(args) -> int:
     import sys
 
-    from imuhoi_jax.convert import get_converter
+    from imuhoi_jax.io.convert import get_converter
 
     if args.dataset == "bvh":
         return _main_bvh(args)

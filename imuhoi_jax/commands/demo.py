@@ -14,7 +14,7 @@ protocols and all three heads, and writes plots and animations into ``--out``:
   real-motion test sequences (CMU subject 06, never trained on, HOI composed on the motion);
 - ``demo.glb`` (and ``demo.mp4`` when ffmpeg is installed) when the export module is present.
 
-The weights are the newest shipped (package data, ``imuhoi_jax.shipped``; ``imuhoi weights`` lists
+The weights are the newest shipped (package data, ``imuhoi_jax.io.shipped``; ``imuhoi weights`` lists
 them) unless ``--weights`` names others; the demo prints their license and credit file. It compiles
 three model programs, once each, and compiles them at once on the cores (XLA compiles without the
 GIL; the animations are drawn in a thread beside them): both test sets are evaluated in batches of
@@ -61,13 +61,15 @@ def main(args) -> int:
     import json
     from pathlib import Path
 
-    from imuhoi_jax import analysis, model, realmotion
-    from imuhoi_jax import evaluate as E
-    from imuhoi_jax.checkpoint import CheckpointError, load_weights
-    from imuhoi_jax.dataset import build_dataset, load_split
-    from imuhoi_jax.imu import NoiseConfig
+    from imuhoi_jax.evaluation import analysis
+    from imuhoi_jax.model import pipeline as model
+    from imuhoi_jax.motion import realmotion
+    from imuhoi_jax.evaluation import evaluate as E
+    from imuhoi_jax.io.checkpoint import CheckpointError, load_weights
+    from imuhoi_jax.motion.dataset import build_dataset, load_split
+    from imuhoi_jax.motion.imu import NoiseConfig
 
-    from imuhoi_jax import shipped
+    from imuhoi_jax.io import shipped
 
     defaults = QUICK if args.quick else {"n_test": 8, "n_real": 4, "n_long": 1}
     for k, v in defaults.items():
@@ -194,7 +196,7 @@ def _predict(run, params, cfg, seq, T_pad: int) -> dict:
     -> ``model.Outputs.to_numpy()``, T frames."""
     import numpy as np
 
-    from imuhoi_jax import inputs
+    from imuhoi_jax.model import inputs
 
     init = inputs.init_from_ground_truth(seq)
     T = seq.n_frames
@@ -207,7 +209,7 @@ def _predict(run, params, cfg, seq, T_pad: int) -> dict:
 def _draw_animations(shown, preds, out, result: dict):
     """GIFs and contact sheets of the shown sequences (and demo.glb / demo.mp4 of the first one);
     result gets ``written`` (file names), ``note`` (why there is no MP4), or ``error``."""
-    from imuhoi_jax.render import render_contact_sheet, render_gif
+    from imuhoi_jax.evaluation.render import render_contact_sheet, render_gif
 
     try:
         written = []
@@ -216,7 +218,7 @@ def _draw_animations(shown, preds, out, result: dict):
             render_contact_sheet(s, out / f"{prefix}contact_sheet.png", pred=p)
             written += [f"{prefix}demo.gif", f"{prefix}contact_sheet.png"]
         try:
-            from imuhoi_jax import export
+            from imuhoi_jax.io import export
         except ImportError:
             export = None
         if export is not None:

@@ -50,11 +50,11 @@ def _load_model(args):
 
     import jax
 
-    from imuhoi_jax import model
+    from imuhoi_jax.model import pipeline as model
 
     if args.weights:
-        from imuhoi_jax.evaluate import display_path
-        from imuhoi_jax.family import load_weights
+        from imuhoi_jax.evaluation.evaluate import display_path
+        from imuhoi_jax.model.family import load_weights
 
         params, cfg = load_weights(args.weights)
         return params, cfg, display_path(args.weights)
@@ -87,8 +87,8 @@ def _load_data(args):
 
     from tqdm.auto import tqdm
 
-    from imuhoi_jax import data
-    from imuhoi_jax.evaluate import display_path
+    from imuhoi_jax.io import data
+    from imuhoi_jax.evaluation.evaluate import display_path
 
     allow_nan = args.on_invalid == "hold"
     src = Path(args.data)
@@ -123,8 +123,8 @@ def main(args) -> int:
     import sys
     from pathlib import Path
 
-    from imuhoi_jax import evaluate as E
-    from imuhoi_jax.checkpoint import CheckpointError
+    from imuhoi_jax.evaluation import evaluate as E
+    from imuhoi_jax.io.checkpoint import CheckpointError
 
     out = Path(args.out)
     if out.suffix != ".json":
@@ -162,8 +162,8 @@ def main(args) -> int:
 def plausibility_warnings(res, n_named: int = 3) -> list:
     """One line per protocol whose predictions have implausible frames (``res["plausibility"]``),
     naming the first ``n_named`` flagged sequences with what flags them."""
-    from imuhoi_jax import evaluate as E
-    from imuhoi_jax.plausibility import describe
+    from imuhoi_jax.evaluation import evaluate as E
+    from imuhoi_jax.evaluation.plausibility import describe
 
     lines = []
     for p, pooled in (res.get("plausibility") or {}).items():

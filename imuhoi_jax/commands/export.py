@@ -1,6 +1,6 @@
 """`imuhoi export`: a prediction as BVH motion (Blender, Unity) or a Rerun recording (.rrd).
 
-See imuhoi_jax.motion_export and docs/sensors.md.
+See imuhoi_jax.io.motion_export and docs/sensors.md.
 """
 
 HELP = "export a prediction (imuhoi infer output) as .bvh (SMPL-24 skeleton, Y up, metres) or .rrd (Rerun)"
@@ -24,7 +24,7 @@ def main(args) -> int:
 
     import numpy as np
 
-    from imuhoi_jax import motion_export
+    from imuhoi_jax.io import motion_export
 
     out = Path(args.to)
     ext = out.suffix.lower()
@@ -45,7 +45,7 @@ def main(args) -> int:
             pred["fps"] = float(pred["fps"])
         seq = None
         if args.input:
-            from imuhoi_jax import data
+            from imuhoi_jax.io import data
 
             seq = data.load_sequence(args.input, allow_nan=True)
         if ext == ".bvh":

@@ -45,7 +45,7 @@ def main(args) -> int:
     import warnings
     from pathlib import Path
 
-    from imuhoi_jax import checkpoint, data, sensors
+    from imuhoi_jax.io import checkpoint, data, sensors
 
     out = Path(args.out)
     try:

@@ -45,7 +45,7 @@ def _load_input(path):
     import numpy as np
 
     try:
-        from imuhoi_jax.data import load_sequence
+        from imuhoi_jax.io.data import load_sequence
     except ImportError:  # the data module is not there: a minimal reader
         load_sequence = None
     if load_sequence is not None:
@@ -57,15 +57,15 @@ def _load_input(path):
 def _model(args):
     import jax
 
-    from imuhoi_jax import model
+    from imuhoi_jax.model import pipeline as model
 
     if args.weights:
         if args.config:
             raise ValueError("give either --weights (which carries its config.json) or --config, not both")
         try:
-            from imuhoi_jax.checkpoint import load_weights
+            from imuhoi_jax.io.checkpoint import load_weights
         except ImportError as e:
-            raise ValueError(f"--weights needs imuhoi_jax.checkpoint.load_weights, which is not available ({e})") from None
+            raise ValueError(f"--weights needs imuhoi_jax.io.checkpoint.load_weights, which is not available ({e})") from None
         params, cfg = load_weights(args.weights)
         return params, cfg, False
     if args.config:
@@ -79,10 +79,10 @@ def _model(args):
 def _initial_state(args, seq):
     import numpy as np
 
-    from imuhoi_jax import inputs
+    from imuhoi_jax.model import inputs
 
     if getattr(args, "calibration", None):
-        from imuhoi_jax import calibration
+        from imuhoi_jax.io import calibration
 
         return calibration.initial_state(args.calibration, obj_pos=args.obj_pos)
     if args.calibrated_init:
@@ -107,12 +107,12 @@ def main(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from imuhoi_jax import inputs, model
+    from imuhoi_jax.model import inputs, pipeline as model
 
     try:
         seq = _load_input(args.input)
         if getattr(args, "calibration", None):
-            from imuhoi_jax import calibration
+            from imuhoi_jax.io import calibration
 
             seq = {**calibration.apply_calibration(seq, args.calibration), "fps": seq.fps}
         params, cfg, random_init = _model(args)
@@ -155,7 +155,7 @@ def main(args) -> int:
     n_bad = int(arrays["invalid_frame"].sum())
     print(f"wrote {args.out}: {T} frames, {len(arrays)} keys" + (f", {n_bad} frames with held samples" if n_bad else ""))
     if block["n_implausible"]:
-        from imuhoi_jax.plausibility import describe
+        from imuhoi_jax.evaluation.plausibility import describe
 
         print(f"imuhoi infer: warning: {describe(block)}", file=sys.stderr)
     return 0
@@ -170,7 +170,7 @@ def _plausibility(arrays, fps, init) -> dict:
 
     import numpy as np
 
-    from imuhoi_jax import plausibility as P
+    from imuhoi_jax.evaluation import plausibility as P
 
     flags, block = P.check(arrays["root"], arrays["joints"], fps, np.asarray(init.offsets))
     for k, f in flags.items():

@@ -19,7 +19,7 @@ def add_arguments(p):
 
 
 def _load(path, what):
-    """A Sequence via imuhoi_jax.data.load_sequence, or the raw arrays of a motion-only file."""
+    """A Sequence via imuhoi_jax.io.data.load_sequence, or the raw arrays of a motion-only file."""
     from pathlib import Path
 
     import numpy as np
@@ -29,7 +29,7 @@ def _load(path, what):
         raise ValueError(f"{what} file not found: {path}")
     if what == "input":
         try:
-            from imuhoi_jax.data import load_sequence
+            from imuhoi_jax.io.data import load_sequence
         except ImportError:  # pragma: no cover - data module not installed
             load_sequence = None
         if load_sequence is not None:
@@ -55,7 +55,8 @@ def main(args) -> int:
         return 2
     from tqdm import tqdm
 
-    from imuhoi_jax import export, render
+    from imuhoi_jax.io import export
+    from imuhoi_jax.evaluation import render
 
     try:
         seq = _load(args.input, "input")

@@ -1,6 +1,6 @@
 """`imuhoi stream`: run the model live on UDP sensor frames; JSON lines out (stdout or UDP).
 
-Datagram layouts, sequencing and the output record: imuhoi_jax.stream and docs/sensors.md.
+Datagram layouts, sequencing and the output record: imuhoi_jax.io.stream and docs/sensors.md.
 """
 
 HELP = "run the model live on UDP sensor frames (JSON or binary datagrams) and write JSON lines"
@@ -33,7 +33,7 @@ def main(args) -> int:
     import sys
     from types import SimpleNamespace
 
-    from imuhoi_jax import stream
+    from imuhoi_jax.io import stream
     from imuhoi_jax.commands.infer import _model
 
     try:

@@ -32,8 +32,8 @@ def main(args) -> int:
     import time
     from pathlib import Path
 
-    from imuhoi_jax import dataset, imu
-    from imuhoi_jax.synth import SynthConfig
+    from imuhoi_jax.motion import dataset, imu
+    from imuhoi_jax.motion.synth import SynthConfig
 
     def preset(name):
         return None if name == "clean" else imu.NoiseConfig.preset(name)

@@ -57,12 +57,12 @@ def curriculum_until(cfg, stage: str) -> tuple:
 def main(args) -> int:
     import sys
 
-    from imuhoi_jax import distributed
-    from imuhoi_jax.checkpoint import CheckpointError
+    from imuhoi_jax.train import distributed
+    from imuhoi_jax.io.checkpoint import CheckpointError
 
     try:
         distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-        from imuhoi_jax.train import TrainConfig, train
+        from imuhoi_jax.train.loop import TrainConfig, train
 
         cfg = TrainConfig.load(args.config)
         stages = None if args.stage == "all" else curriculum_until(cfg, args.stage)

@@ -1,4 +1,4 @@
-"""`imuhoi weights [NAME]`: the weights shipped with this install (package data, ``imuhoi_jax.shipped``).
+"""`imuhoi weights [NAME]`: the weights shipped with this install (package data, ``imuhoi_jax.io.shipped``).
 
 ``imuhoi weights NAME`` prints the model card of the weights ``NAME`` (a shipped name or a weights
 folder): its ``README.md``, Hugging Face layout (YAML front matter with license, datasets, metrics,
@@ -28,8 +28,8 @@ def add_arguments(p):
 def card_path(spec):
     """The model card of a shipped name or weights folder -> its path (CheckpointError, one line
     naming the shipped weights, for an unknown name; naming the folder when it has no card)."""
-    from imuhoi_jax import shipped
-    from imuhoi_jax.checkpoint import CheckpointError
+    from imuhoi_jax.io import shipped
+    from imuhoi_jax.io.checkpoint import CheckpointError
 
     folder = shipped.resolve(spec)
     card = folder / CARD
@@ -41,7 +41,7 @@ def card_path(spec):
 def _print_card(spec, as_json: bool) -> int:
     import json
 
-    from imuhoi_jax import shipped
+    from imuhoi_jax.io import shipped
 
     card = card_path(spec)
     if as_json:
@@ -64,7 +64,7 @@ def main(args) -> int:
     import json
     import textwrap
 
-    from imuhoi_jax import shipped
+    from imuhoi_jax.io import shipped
 
     if args.name is not None:
         return _print_card(args.name, args.as_json)
