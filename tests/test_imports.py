@@ -174,3 +174,26 @@ def test_no_module_over_max_lines():
     assert len(lengths) > 50 and "imuhoi_jax/model/pipeline.py" in lengths
     too_long = {p: n for p, n in lengths.items() if n > MAX_LINES and p not in KNOWN_LONG_MODULES}
     assert not too_long, f"modules over {MAX_LINES} lines (split them by cohesion): {too_long}"
+
+
+# DESIGN section 10: names other tools rely on, whatever the package's layout
+DESIGN_NAMES = {
+    "imuhoi_jax.geometry": ("axis_angle_to_matrix", "matrix_to_axis_angle", "quat_to_matrix", "matrix_to_quat",
+                            "r6d_to_matrix", "matrix_to_r6d", "geodesic_angle"),
+    "imuhoi_jax.body": ("JOINT_NAMES", "SMPL_PARENTS", "default_offsets", "forward_kinematics", "load_body_model",
+                        "body_model_forward"),
+    "imuhoi_jax.data": ("load_sequence", "save_sequence"),
+    "imuhoi_jax.model": ("ModelConfig", "init_params", "run", "init_carry", "step"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("module", sorted(DESIGN_NAMES))
+def test_design_section_10_names_import(module):
+    import importlib
+
+    import imuhoi_jax
+
+    mod = importlib.import_module(module)
+    missing = [n for n in DESIGN_NAMES[module] if not callable(getattr(mod, n, None)) and not hasattr(mod, n)]
+    assert not missing, (module, missing)
+    assert getattr(imuhoi_jax, module.split(".")[1]).__name__.startswith("imuhoi_jax.")  # the attribute path too
