@@ -126,15 +126,19 @@ def test_families_are_found_by_config_and_by_saved_meta():
 
 
 def test_shipped_weights_load_through_the_family():
+    """checkpoint.load_weights picks the family from config.json: the shipped default is IMU-HOI's,
+    with the ModelConfig its file holds and parameters of init_params' tree."""
     from imuhoi_jax.io import shipped
     from imuhoi_jax.io.checkpoint import load_weights
 
     name = shipped.default()
-    params, cfg = F.load_weights(name)
-    want, want_cfg = load_weights(name)
-    assert cfg == want_cfg and F.family_of(cfg).name == "imuhoi"
-    assert jax.tree.structure(params) == jax.tree.structure(want)
-    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(want)))
+    params, cfg = load_weights(name)
+    meta = json.loads((shipped.path(name) / "config.json").read_text())
+    assert F.family_of_meta(meta).name == F.family_of(cfg).name == "imuhoi"
+    assert cfg == model.ModelConfig.from_dict(meta["model"])
+    abstract = jax.eval_shape(lambda: model.init_params(jax.random.PRNGKey(0), cfg))
+    assert jax.tree.structure(params) == jax.tree.structure(abstract)
+    assert all(a.shape == b.shape for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(abstract)))
 
 
 # ------------------------------------------------------------------------------ IMU-HOI's losses

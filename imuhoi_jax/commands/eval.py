@@ -54,7 +54,7 @@ def _load_model(args):
 
     if args.weights:
         from imuhoi_jax.evaluation.evaluate import display_path
-        from imuhoi_jax.model.family import load_weights
+        from imuhoi_jax.io.checkpoint import load_weights
 
         params, cfg = load_weights(args.weights)
         return params, cfg, display_path(args.weights)

@@ -29,6 +29,7 @@ import numpy as np
 
 from imuhoi_jax.train.distributed import to_host
 from imuhoi_jax.io.shipped import CheckpointError, announce_license, resolve
+from imuhoi_jax.model.family import family_of_meta
 
 
 def _ocp():
@@ -161,21 +162,22 @@ def load_params(directory, abstract_params):
 
 
 def load_weights(directory):
-    """Load weights: a folder, or the name of shipped weights (``imuhoi weights`` lists them;
-    :func:`imuhoi_jax.io.shipped.resolve`). -> (params, ModelConfig). Raises CheckpointError on any problem."""
-    from imuhoi_jax.model.pipeline import ModelConfig, init_params
-
+    """Load weights of any model family: a folder, or the name of shipped weights (``imuhoi weights``
+    lists them; :func:`imuhoi_jax.io.shipped.resolve`). -> (params, cfg: ``ModelConfig`` for
+    IMU-HOI, ``BaselineConfig`` for a baseline: ``family.family_of_meta``). Raises CheckpointError
+    on any problem."""
     d = resolve(directory)
     announce_license(d)
     cfg_path = d / "config.json"
     if not cfg_path.exists():
         raise CheckpointError(f"{d}: no config.json (is this a weights folder? expected config.json and params/)")
     try:
-        cfg_dict = json.loads(cfg_path.read_text())
-        cfg = ModelConfig.from_dict(cfg_dict.get("model", cfg_dict))
+        meta = json.loads(cfg_path.read_text())
+        fam = family_of_meta(meta)
+        cfg = fam.config_from_meta(meta)
     except Exception as e:
         raise CheckpointError(f"{cfg_path}: not a valid model config: {e}") from e
-    abstract = jax.eval_shape(lambda: init_params(jax.random.PRNGKey(0), cfg))
+    abstract = jax.eval_shape(lambda: fam.init_params(jax.random.PRNGKey(0), cfg))
     return load_params(d, abstract), cfg
 
 

@@ -108,26 +108,3 @@ def family_of_meta(meta: dict) -> ModelFamily:
 def config_of(cfg) -> dict:
     """The JSON-able saved form of a config object: ``{"model": ..., name: ...}``."""
     return family_of(cfg).meta_of(cfg)
-
-
-def load_weights(directory):
-    """Weights of any family: a folder (``checkpoint.save_weights`` layout) or a shipped name.
-    -> (params, cfg). Raises ``checkpoint.CheckpointError`` on any problem."""
-    import jax
-
-    from imuhoi_jax.io.checkpoint import CheckpointError, load_params
-    from imuhoi_jax.io.shipped import announce_license, resolve
-
-    d = resolve(directory)
-    announce_license(d)
-    cfg_path = d / "config.json"
-    if not cfg_path.exists():
-        raise CheckpointError(f"{d}: no config.json (is this a weights folder? expected config.json and params/)")
-    try:
-        meta = json.loads(cfg_path.read_text())
-        fam = family_of_meta(meta)
-        cfg = fam.config_from_meta(meta)
-    except Exception as e:
-        raise CheckpointError(f"{cfg_path}: not a valid model config: {e}") from e
-    abstract = jax.eval_shape(lambda: fam.init_params(jax.random.PRNGKey(0), cfg))
-    return load_params(d, abstract), cfg

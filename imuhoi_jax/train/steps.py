@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from imuhoi_jax.train import distributed as D
+from imuhoi_jax.io.checkpoint import load_weights
 from imuhoi_jax.model import family as F
 from imuhoi_jax.train.optim import make_optimizer, stage_labels
 from imuhoi_jax.train.config import StageConfig, TrainConfig
@@ -171,13 +172,13 @@ def _warm_start(target, src, where: str):
 
 def _init_from(params, init_from: dict):
     """Replace top-level subtrees of ``params`` by those of existing weights folders (of any
-    family: ``family.load_weights``), warm-started where this model has more (``_warm_start``: new
+    family: ``checkpoint.load_weights``), warm-started where this model has more (``_warm_start``: new
     input columns zero, new switch leaves kept). A missing key or another tree / shape is a ValueError."""
     params = dict(params)
     for key, folder in sorted(init_from.items()):
         if key not in params:
             raise ValueError(f"init_from: {key!r} is not a parameter subtree of this model (keys: {sorted(params)})")
-        src, _ = F.load_weights(folder)
+        src, _ = load_weights(folder)
         if key not in src:
             raise ValueError(f"init_from: the weights in {folder} have no {key!r} subtree (keys: {sorted(src)})")
         try:

@@ -232,7 +232,7 @@ def meta_of(bcfg: C.BaselineConfig) -> dict:
 def load_weights(directory):
     """Weights written by ``train.train`` for a baseline config. -> (params, BaselineConfig)."""
     from imuhoi_jax.io.checkpoint import CheckpointError
-    from imuhoi_jax.model.family import load_weights as load_family
+    from imuhoi_jax.io.checkpoint import load_weights as load_family
 
     d = Path(directory)
     cfg_path = d / "config.json"
@@ -246,8 +246,8 @@ def load_weights(directory):
 
 def load_any_weights(directory):
     """Main-model or baseline weights (a folder or a shipped name). -> (params, ModelConfig |
-    BaselineConfig). ``family.load_weights``."""
-    from imuhoi_jax.model.family import load_weights as load_family
+    BaselineConfig). ``checkpoint.load_weights``."""
+    from imuhoi_jax.io.checkpoint import load_weights as load_family
 
     return load_family(directory)
 
