@@ -165,6 +165,13 @@ def test_missing_joints_carrying_several_mapped_joints_take_their_parents_rotati
     np.testing.assert_array_equal(G[:, 9], Gs[:, 3])
 
 
+def _continue(seg, seg_def, child_def):
+    """A missing leaf's offset: SMPL's child offset turned from seg_def onto seg, scaled by |seg| / |seg_def|."""
+    a, b = seg_def / np.linalg.norm(seg_def), seg / np.linalg.norm(seg)
+    axis = np.cross(a, b) / np.linalg.norm(np.cross(a, b))
+    return np.linalg.norm(seg) / np.linalg.norm(seg_def) * _rodrigues(axis, np.arccos(np.clip(a @ b, -1, 1))) @ child_def
+
+
 def test_missing_leaf_after_a_zero_length_bone_continues_the_bone_above():
     """Left hand missing and the rig's forearm of zero length (wrist at the elbow): the hand
     continues the upper arm + forearm of SMPL turned onto the rig's elbow-less bone (shoulder to
@@ -175,11 +182,7 @@ def test_missing_leaf_after_a_zero_length_bone_continues_the_bone_above():
     Gs, off_red, idx, rpar = _sparse({22}, P)
     G, off, names = _insert_missing(Gs, off_red, idx, rpar)
     assert names == ["left_hand"]
-    seg, seg_def = P[20] - P[16], D_DEF[20] + D_DEF[18]
-    a, b = seg_def / np.linalg.norm(seg_def), seg / np.linalg.norm(seg)
-    axis = np.cross(a, b) / np.linalg.norm(np.cross(a, b))
-    turn = _rodrigues(axis, np.arccos(np.clip(a @ b, -1, 1)))
-    np.testing.assert_allclose(off[22], np.linalg.norm(seg) / np.linalg.norm(seg_def) * turn @ D_DEF[22], atol=1e-9)
+    np.testing.assert_allclose(off[22], _continue(P[20] - P[16], D_DEF[20] + D_DEF[18], D_DEF[22]), atol=1e-9)
     np.testing.assert_array_equal(G[:, 22], Gs[:, 20])
 
 
@@ -190,13 +193,6 @@ def test_missing_leaf_with_no_length_above_is_one_error():
     Gs, off_red, idx, rpar = _sparse({22}, P)
     with pytest.raises(ValueError, match="^left_hand: every bone above it has zero length$"):
         _insert_missing(Gs, off_red, idx, rpar)
-
-
-def _continue(seg, seg_def, child_def):
-    """A missing leaf's offset: SMPL's child offset turned from seg_def onto seg, scaled by |seg| / |seg_def|."""
-    a, b = seg_def / np.linalg.norm(seg_def), seg / np.linalg.norm(seg)
-    axis = np.cross(a, b) / np.linalg.norm(np.cross(a, b))
-    return np.linalg.norm(seg) / np.linalg.norm(seg_def) * _rodrigues(axis, np.arccos(np.clip(a @ b, -1, 1))) @ child_def
 
 
 def test_a_missing_block_of_leaves_continues_bone_by_bone():
