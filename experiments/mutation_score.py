@@ -1,7 +1,7 @@
 """Mutation score of the modules issue 31 names (a benchmark, not a CI gate; docs/testing.md).
 
 For each module: a copy of the repository at a commit (default HEAD, `git archive`) under
-``--work`` (default /tmp/imuhoi-mutmut/<module>), a ``setup.cfg`` ``[mutmut]`` section written
+``--work`` (default ``imuhoi-mutmut/<module>`` in the system's temporary folder), a ``setup.cfg`` ``[mutmut]`` section written
 there only (the checkout's pyproject.toml and setup.cfg are never touched), ``mutmut run`` on the
 named functions with only that module's fast tests (JAX on the CPU), then the score per function
 from mutmut's own records:
@@ -26,6 +26,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -131,7 +132,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("modules", nargs="*", default=list(MODULES), choices=list(MODULES))
     ap.add_argument("--rev", default="HEAD", help="the commit to score (git archive; default HEAD)")
-    ap.add_argument("--work", type=Path, default=Path("/tmp/imuhoi-mutmut"))
+    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "imuhoi-mutmut")
     ap.add_argument("--max-children", type=int, default=2)
     ap.add_argument("--budget-s", type=float, default=1800.0, help="per module")
     ap.add_argument("--show", action="store_true", help="print each survivor's diff")

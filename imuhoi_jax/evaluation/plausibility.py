@@ -26,8 +26,8 @@ ROOT_SPEED_MAX_M_S = 12.5
 
 # Root (pelvis) acceleration, 3-D, averaged over the 0.13 s difference window. Sprint starts
 # reach ~1 g horizontally; the pelvis of a runner at heel strike or of a stiff landing from a jump
-# peaks at 2-4 g for a few tens of ms, which the window averages down: in this window the CMU
-# mocap clips in ../shared reach 4.9 g (subject 5's dance jumps), 247 Bandai clips 2.6 g. 6 g
+# peaks at 2-4 g for a few tens of ms, which the window averages down: in this window the 46 CMU
+# mocap clips the shipped library was built from reach 4.9 g (subject 5's dance jumps), 247 Bandai clips 2.6 g. 6 g
 # sustained over 0.13 s is beyond them; a one-frame root jump of 0.37 m at 30 fps reads as 8.5 g.
 ROOT_ACC_MAX_M_S2 = 6.0 * G
 
