@@ -185,9 +185,6 @@ def _join(started: tuple):
     return result["value"]
 
 
-SENSOR_KEYS = ("imu_acc", "imu_ori", "obj_imu_acc", "obj_imu_ori")  # the schema-1 arrays the model reads
-
-
 def _predict(run, params, cfg, seq, T_pad: int) -> dict:
     """``run`` (jitted ``model.run``) on ``seq`` with its sensor samples padded to ``T_pad`` frames
     (the last frame repeated), cut back to its own frames: the input preparation and the model are
@@ -196,12 +193,13 @@ def _predict(run, params, cfg, seq, T_pad: int) -> dict:
     -> ``model.Outputs.to_numpy()``, T frames."""
     import numpy as np
 
+    from imuhoi_jax.io.data import IMU_KEYS
     from imuhoi_jax.model import inputs
 
     init = inputs.init_from_ground_truth(seq)
     T = seq.n_frames
     idx = np.minimum(np.arange(T_pad), T - 1)
-    x = inputs.prepare_inputs({k: np.asarray(getattr(seq, k))[idx] for k in SENSOR_KEYS}, cfg, init)
+    x = inputs.prepare_inputs({k: np.asarray(getattr(seq, k))[idx] for k in IMU_KEYS}, cfg, init)
     pred = run(params, cfg, x, init).to_numpy()
     return {k: (v[:T] if np.ndim(v) and np.shape(v)[0] == T_pad else v) for k, v in pred.items()}
 

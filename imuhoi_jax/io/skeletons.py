@@ -48,7 +48,7 @@ OPTIONAL_JOINTS = ("spine2", "spine3", "neck", "left_collar", "right_collar", "l
 # Each SMPL joint: BVH joint candidates, first present wins (each BVH joint used once); a final
 # None: the joint may be missing (OPTIONAL_JOINTS only).
 SKELETONS = {
-    # Character Creator CC_Base rig (iClone exports, the CMU conversion in shared/mocap)
+    # Character Creator CC_Base rig (iClone exports, e.g. the public IClone-CMU-Mocap conversion)
     "cc": _lr({
         "pelvis": ["CC_Base_Hip"], "{side}_hip": ["CC_Base_{s}_Thigh"], "{side}_knee": ["CC_Base_{s}_Calf"],
         "{side}_ankle": ["CC_Base_{s}_Foot"], "{side}_foot": ["CC_Base_{s}_ToeBase"],
